@@ -1,0 +1,78 @@
+//! # valveless-controllers
+//!
+//! Controllers for the pump displacement-controlled single-rod cylinder, behind one
+//! [`Controller`] trait that the benchmark, the Python package and the deployed loop all drive
+//! (DESIGN §3). A controller sees only the [`Measurement`], the [`Reference`] and a nominal prior
+//! (a [`PlantParams`] of the preset, never the randomized true values).
+//!
+//! | name | thesis | module |
+//! |---|---|---|
+//! | `p`  | Ch. 5 outer loop, dead-zone compensation §7.1 | [`proportional`] |
+//! | `vl` | §4.4 inner loop on the flow-control valves, u = u_p + u_s + u_t | [`virtual_leakage`] |
+//!
+//! Controllers compose with `+`: `p+vl` drives the pump by `p` and the valves by `vl`
+//! ([`composite::Composite`]); [`make`] builds any of them from its name.
+//!
+//! ```
+//! use valveless_controllers::make;
+//! use valveless_env::{config, reference::Reference, sensors::Measurement};
+//! let prior = config::preset("testbed").unwrap();
+//! let mut c = make("p+vl", &prior, &serde_json::json!({})).unwrap();
+//! let m = Measurement { position_m: 0.10, pressure_a_pa: 1.5e6, pressure_b_pa: 1.03e6, ..Default::default() };
+//! let r = Reference { position_m: 0.20, ..Default::default() };
+//! let u = c.update(&m, &r, 0.02);
+//! // 0.1 m short of the reference: extend, past the dead zone start of 630 mA.
+//! assert!(u.pump_current_ma > 630.0);
+//! ```
+
+pub mod composite;
+pub mod dead_zone;
+pub mod filters;
+pub mod proportional;
+pub mod registry;
+pub mod virtual_leakage;
+
+pub use registry::{controller_names, make};
+pub use valveless_env::params::PlantParams;
+pub use valveless_env::plant::Command;
+pub use valveless_env::reference::Reference;
+pub use valveless_env::sensors::Measurement;
+
+/// One named internal quantity of a controller, for plots and logs (e.g. `("u_p", 0.4)`).
+pub type Diagnostic = (&'static str, f64);
+
+/// A feedback controller running at a fixed rate.
+pub trait Controller: Send {
+    /// The registered name, e.g. `"p+vl"`.
+    fn name(&self) -> String;
+    /// Forgets all internal state (filters, estimates), as at power-up.
+    fn reset(&mut self);
+    /// Computes the command for the period starting now from the latest measurement and the
+    /// reference at this instant; `dt_s` is the control period.
+    fn update(&mut self, measurement: &Measurement, reference: &Reference, dt_s: f64) -> Command;
+    /// The controller's configuration as JSON (its serde config struct).
+    fn config(&self) -> serde_json::Value;
+    /// Internal terms of the last update, for plots (appended to `out`).
+    fn diagnostics(&self, out: &mut Vec<Diagnostic>);
+}
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    /// No controller of this name.
+    #[error("unknown controller `{name}` (known: {known})")]
+    UnknownController {
+        /// The name asked for.
+        name: String,
+        /// The registered names.
+        known: String,
+    },
+    /// A configuration that does not parse or fails validation.
+    #[error("controller `{controller}`: invalid configuration: {message}")]
+    InvalidConfig {
+        /// Controller name.
+        controller: String,
+        /// What is wrong.
+        message: String,
+    },
+}

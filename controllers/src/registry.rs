@@ -1,0 +1,95 @@
+//! Building controllers by name: `make("p+vl", &prior, &config)`.
+//!
+//! The configuration is a JSON object; for a composite it may hold one object per part under
+//! the part's name (`{"p": {"gain_per_m": 4}, "vl": {...}}`), and for a single controller its
+//! fields directly. Unknown fields are errors.
+
+use crate::composite::Composite;
+use crate::proportional::{Proportional, ProportionalConfig};
+use crate::virtual_leakage::{VirtualLeakage, VirtualLeakageConfig};
+use crate::{Controller, ControllerError, PlantParams};
+use serde::de::DeserializeOwned;
+
+/// Names of the controllers that [`make`] builds (composites join them with `+`).
+pub fn controller_names() -> &'static [&'static str] {
+    &["p", "vl"]
+}
+
+/// Builds the controller `spec` (a name or names joined by `+`) for the nominal plant `prior`.
+pub fn make(
+    spec: &str,
+    prior: &PlantParams,
+    config: &serde_json::Value,
+) -> Result<Box<dyn Controller>, ControllerError> {
+    let names: Vec<&str> = spec.split('+').map(str::trim).collect();
+    if names.len() == 1 {
+        return make_one(names[0], prior, config);
+    }
+    let empty = serde_json::Value::Object(Default::default());
+    let parts = names
+        .iter()
+        .map(|name| make_one(name, prior, config.get(*name).unwrap_or(&empty)))
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(map) = config.as_object() {
+        if let Some(stray) = map.keys().find(|k| !names.contains(&k.as_str())) {
+            return Err(ControllerError::InvalidConfig {
+                controller: spec.into(),
+                message: format!("configuration for `{stray}`, which is not part of `{spec}`"),
+            });
+        }
+    }
+    Ok(Box::new(Composite::new(parts)))
+}
+
+fn make_one(
+    name: &str,
+    prior: &PlantParams,
+    config: &serde_json::Value,
+) -> Result<Box<dyn Controller>, ControllerError> {
+    Ok(match name {
+        "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)),
+        "vl" => Box::new(VirtualLeakage::new(parse::<VirtualLeakageConfig>(name, config)?, prior)),
+        _ => {
+            return Err(ControllerError::UnknownController {
+                name: name.into(),
+                known: controller_names().join(", "),
+            });
+        }
+    })
+}
+
+fn parse<T: DeserializeOwned>(name: &str, config: &serde_json::Value) -> Result<T, ControllerError> {
+    let value = if config.is_null() {
+        serde_json::Value::Object(Default::default())
+    } else {
+        config.clone()
+    };
+    serde_json::from_value(value).map_err(|e| ControllerError::InvalidConfig {
+        controller: name.into(),
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use valveless_env::config;
+
+    #[test]
+    fn composite_name_and_unknown_names() {
+        let prior = config::preset("testbed").unwrap();
+        let c = make("p+vl", &prior, &serde_json::json!({"p": {"gain_per_m": 4.0}})).unwrap();
+        assert_eq!(c.name(), "p+vl");
+        assert_eq!(c.config()["p"]["gain_per_m"], 4.0);
+        let err = make("p+pid", &prior, &serde_json::Value::Null)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("unknown controller `pid`"), "{err}");
+        let err = make("p", &prior, &serde_json::json!({"gain": 1}))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("unknown field `gain`"), "{err}");
+    }
+}
