@@ -247,6 +247,6 @@ impl PlantParams {
         let i = current_ma.clamp(-p.max_current_ma, p.max_current_ma);
         let magnitude = ((i.abs() - p.dead_zone_start_ma) / (p.full_displacement_current_ma - p.dead_zone_start_ma))
             .clamp(0.0, 1.0);
-        magnitude.copysign(i) * f64::from(u8::from(i != 0.0))
+        magnitude.copysign(i)
     }
 }

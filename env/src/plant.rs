@@ -13,16 +13,23 @@
 //! with the valve flows of DESIGN §2.2 (see [`Plant::flows`]).
 //!
 //! Two integrators ([`Integrator`]):
-//! - [`Integrator::SemiImplicit`] (default, fixed cost): per substep the first-order valve and
-//!   pump states are advanced exactly (exponential of their time constant); the mechanics by a
-//!   linearly implicit Euler step (the friction slope and the end-stop spring implicit); then each
-//!   pressure node by an implicit Euler step that is solved exactly for the piecewise-linear valve
-//!   conductances (check, relief, shuttle, flow-control, leakage), so the stiff nodes
-//!   (λ = β·G/V up to ~1e4 1/s) are stable at any step. The cylinder flow uses the new velocity
-//!   (symplectic coupling), which keeps the hydraulic-mechanical mode (12–42 Hz) undamped by the
-//!   scheme.
+//! - [`Integrator::SemiImplicit`] (default, fixed cost): per substep h,
+//!   1. the first-order states (pump displacement, spool, valve openings) advance exactly for
+//!      their held targets, their mid-step values feeding the flows;
+//!   2. half a velocity kick: an exponential-Euler step of m·dv/dt = F linearized in v,
+//!      Δv = (h/2)·F/m·φ1((h/2)·∂F/∂v / m) with φ1(z) = (e^z − 1)/z — exact for the stiff slope
+//!      of the regularized friction at standstill and stable on the falling Stribeck branch;
+//!      in end-stop contact a linearly implicit step with the stop spring;
+//!   3. the drift: x += h·v_½, and each pressure node by an implicit Euler step with the
+//!      mid-step inflows, solved exactly for the piecewise-linear valve conductances (check,
+//!      relief, shuttle, flow-control, leakage), so the stiff nodes (λ = β·G/V up to ~1e4 1/s)
+//!      are stable at any step;
+//!   4. the second half kick with the new pressures.
+//!
+//!   Kick–drift–kick is the Störmer–Verlet splitting: the hydraulic-mechanical mode (12–42 Hz)
+//!   is neither damped nor excited by the scheme.
 //! - [`Integrator::Rk4`]: classical explicit RK4 at a small step, the reference that the tests
-//!   compare the default against (DESIGN §2.6).
+//!   compare the default against (DESIGN §2.6, `benchmarks/tests/numerics.rs`).
 //!
 //! Every substep also books the energy account ([`EnergyAccount`]).
 
@@ -601,9 +608,16 @@ impl Plant {
         let scale = if v < 0.0 { f.retraction_scale } else { 1.0 };
         let (fs, fc) = (f.static_friction_n * scale, f.coulomb_friction_n * scale);
         let ratio = v / f.stribeck_velocity_m_per_s;
-        let stribeck = (-ratio * ratio).exp();
+        // Past these bounds the terms are below 1e-21 of their scale (e^(−50), 1 − tanh(20)
+        // rounds to 1): skip the transcendental calls while the rod slides.
+        let stribeck = if ratio * ratio < 50.0 {
+            (-ratio * ratio).exp()
+        } else {
+            0.0
+        };
         let level = fc + (fs - fc) * stribeck;
-        let sign = (v / f.regularization_velocity_m_per_s).tanh();
+        let u = v / f.regularization_velocity_m_per_s;
+        let sign = if u.abs() < 20.0 { u.tanh() } else { u.signum() };
         let friction = level * sign;
         let friction_slope = level * (1.0 - sign * sign) / f.regularization_velocity_m_per_s
             - (fs - fc) * stribeck * 2.0 * ratio / f.stribeck_velocity_m_per_s * sign;
@@ -811,6 +825,7 @@ impl Plant {
         let pump_power = (p[0] - p[1]) * q.pump_geometric;
         e.pump_delivered_j += h * pump_power.max(0.0);
         e.pump_regenerated_j += h * (-pump_power).max(0.0);
+        #[allow(clippy::needless_range_loop)] // k indexes four per-line arrays at once
         for k in 0..2 {
             e.charge_supplied_j += h * d.charge * q.check[k];
             e.charge_returned_j += h * d.charge * (q.shuttle[k] + q.flow_control[k] + q.relief[k]);
@@ -883,7 +898,12 @@ struct NodeStep {
 
 /// φ1(z) = (e^z − 1)/z, the exponential-Euler weight (1 at z = 0).
 fn phi1(z: f64) -> f64 {
-    if z.abs() < 1e-5 { 1.0 + 0.5 * z } else { z.exp_m1() / z }
+    if z.abs() < 0.05 {
+        // Taylor series to z⁵; the remainder z⁶/5040 is below 4e-12 here.
+        1.0 + z * (1.0 / 2.0 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z * (1.0 / 120.0 + z / 720.0))))
+    } else {
+        z.exp_m1() / z
+    }
 }
 
 /// s + f·ds, field by field.
