@@ -158,3 +158,199 @@ impl Controller for VirtualLeakage {
         out.push(("u_t_b", self.terms.tracking[1]));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The §4.4 inner loop fed constant pressures: the mean filters (Eqs. 4.18–4.19) settle and
+    //! the valve commands show u_p of Fig. 4.15 and the sliding term u_s.
+
+    use super::*;
+
+    const DT_S: f64 = 0.02;
+
+    fn testbed_vl() -> (VirtualLeakage, f64) {
+        let prior = valveless_env::config::preset("testbed").unwrap();
+        let vl = VirtualLeakage::new(VirtualLeakageConfig::default(), &prior);
+        (vl, prior.valves.charge_pressure_pa)
+    }
+
+    fn measurement(pressure_a_pa: f64, pressure_b_pa: f64) -> Measurement {
+        Measurement {
+            pressure_a_pa,
+            pressure_b_pa,
+            ..Measurement::default()
+        }
+    }
+
+    /// 100 updates (2 s, forty times τ1) at constant pressures; the last command.
+    fn settle(vl: &mut VirtualLeakage, pressure_a_pa: f64, pressure_b_pa: f64) -> Command {
+        let m = measurement(pressure_a_pa, pressure_b_pa);
+        let mut command = Command::default();
+        for _ in 0..100 {
+            command = vl.update(&m, &Reference::default(), DT_S);
+        }
+        command
+    }
+
+    fn diagnostic(vl: &VirtualLeakage, name: &str) -> f64 {
+        let mut out = Vec::new();
+        vl.diagnostics(&mut out);
+        out.iter()
+            .find(|(n, _)| *n == name)
+            .unwrap_or_else(|| panic!("no `{name}` in {out:?}"))
+            .1
+    }
+
+    #[test]
+    fn oscillation_term_follows_fig_4_15() {
+        // Fig. 4.15 with the defaults gain = 0.5, P_os = 0.2 MPa: u_p = gain for
+        // |P̄b − P̄a| ≤ P_os, gain·(2 − |ΔP̄|/P_os) up to 2·P_os = 0.4 MPa, 0 beyond. One line at
+        // charge (the desired region, so u_s = 0): both valves open by u_p, whichever line is
+        // higher.
+        let (mut vl, p0) = testbed_vl();
+        let points = [
+            (0.0, 0.5),
+            (0.1e6, 0.5),
+            (0.19e6, 0.5),
+            (0.25e6, 0.375),
+            (0.3e6, 0.25),
+            (0.35e6, 0.125),
+            (0.39e6, 0.025),
+            (0.41e6, 0.0),
+            (1e6, 0.0),
+            (5e6, 0.0),
+        ];
+        for (difference_pa, expected) in points {
+            for (pa, pb) in [(p0, p0 + difference_pa), (p0 + difference_pa, p0)] {
+                vl.reset();
+                let u = settle(&mut vl, pa, pb);
+                for (valve, opening) in [("4a", u.valve_a), ("4b", u.valve_b)] {
+                    assert!(
+                        (opening - expected).abs() < 1e-9,
+                        "P̄b − P̄a = {:.0} Pa: valve {valve} opens {opening}, Fig. 4.15 gives {expected}",
+                        pb - pa
+                    );
+                }
+                assert!((diagnostic(&vl, "u_p") - expected).abs() < 1e-9);
+                assert_eq!(
+                    u.pump_current_ma, 0.0,
+                    "the inner loop leaves the pump to the outer loop"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn sliding_term_opens_only_the_valve_of_the_lower_line_stuck_above_charge() {
+        // §4.4: when neither line is at charge pressure the shuttle valve has failed to connect
+        // the lower line, and that line's valve opens fully (Full_Open = 1) so the working point
+        // slides back to the desired region. P_error = 50 psi = 344.7 kPa is the drop the
+        // operated shuttle may show; 1 MPa between the lines keeps u_p at 0.
+        let (mut vl, p0) = testbed_vl();
+        let p_error = VirtualLeakageConfig::default().shuttle_drop_bound_pa;
+        let stuck = p0 + 0.5e6;
+        // (p_a, p_b, valve 4a, valve 4b)
+        let cases = [
+            (stuck, stuck + 1e6, 1.0, 0.0),
+            (stuck + 1e6, stuck, 0.0, 1.0),
+            // Within the shuttle's operating drop: not stuck, nothing opens.
+            (p0 + 0.9 * p_error, p0 + 0.9 * p_error + 1e6, 0.0, 0.0),
+            (p0 + 0.9 * p_error + 1e6, p0 + 0.9 * p_error, 0.0, 0.0),
+            // Just beyond it: stuck.
+            (p0 + 1.1 * p_error, p0 + 1.1 * p_error + 1e6, 1.0, 0.0),
+            // Close lines: u_p = gain on both, u_s on the lower one, clamped to fully open.
+            (stuck, stuck + 0.1e6, 1.0, 0.5),
+            (stuck + 0.1e6, stuck, 0.5, 1.0),
+        ];
+        for (pa, pb, expected_a, expected_b) in cases {
+            vl.reset();
+            let u = settle(&mut vl, pa, pb);
+            assert!(
+                (u.valve_a - expected_a).abs() < 1e-9 && (u.valve_b - expected_b).abs() < 1e-9,
+                "p_a − P0 = {:.0} Pa, p_b − P0 = {:.0} Pa: valves ({}, {}), expected ({expected_a}, {expected_b})",
+                pa - p0,
+                pb - p0,
+                u.valve_a,
+                u.valve_b
+            );
+            let lower_is_a = pa < pb;
+            let (u_s_lower, u_s_higher) = if lower_is_a {
+                (diagnostic(&vl, "u_s_a"), diagnostic(&vl, "u_s_b"))
+            } else {
+                (diagnostic(&vl, "u_s_b"), diagnostic(&vl, "u_s_a"))
+            };
+            assert_eq!(u_s_higher, 0.0, "the high line's valve never slides");
+            let lower_above_charge = pa.min(pb) - p0;
+            assert_eq!(u_s_lower, if lower_above_charge > p_error { 1.0 } else { 0.0 });
+        }
+    }
+
+    #[test]
+    fn sliding_term_never_opens_in_the_desired_region() {
+        // "At least one of either P_a or P_b should be close to the charge pressure when the
+        // circuit is in the desirable working condition" (§4.4): with one line at P0 (or drawn
+        // a little below it through the check valve), u_s stays 0 for any load pressure, so
+        // the valves cost no energy beyond u_p, which is 0 once the lines are 0.4 MPa apart.
+        let (mut vl, p0) = testbed_vl();
+        for low in [p0, p0 - 0.05e6] {
+            for high in [0.5e6, 1e6, 2e6, 5e6, 10e6].map(|d| p0 + d) {
+                for (pa, pb) in [(low, high), (high, low)] {
+                    vl.reset();
+                    let u = settle(&mut vl, pa, pb);
+                    assert_eq!(diagnostic(&vl, "u_s_a"), 0.0, "p_a {pa}, p_b {pb}");
+                    assert_eq!(diagnostic(&vl, "u_s_b"), 0.0, "p_a {pa}, p_b {pb}");
+                    let u_p = diagnostic(&vl, "u_p");
+                    assert!(u.valve_a == u_p && u.valve_b == u_p, "only u_p: {u:?}, u_p {u_p}");
+                    if high - low > 0.4e6 {
+                        assert_eq!((u.valve_a, u.valve_b), (0.0, 0.0), "closed, p_a {pa}, p_b {pb}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn diagnostics_report_each_term_and_they_add_up_to_the_openings() {
+        // Eq. 4.17: u = u_p + u_s + u_t per valve, clamped to [0, 1]; κ = 0 by default so u_t = 0.
+        let (mut vl, p0) = testbed_vl();
+        for (pa, pb) in [(p0, p0 + 0.3e6), (p0 + 0.5e6, p0 + 0.6e6), (p0 + 2e6, p0 + 0.5e6)] {
+            vl.reset();
+            let u = settle(&mut vl, pa, pb);
+            let mut out = Vec::new();
+            vl.diagnostics(&mut out);
+            let names: Vec<&str> = out.iter().map(|(n, _)| *n).collect();
+            assert_eq!(names, ["u_p", "u_s_a", "u_s_b", "u_t_a", "u_t_b"]);
+            let d = |name| diagnostic(&vl, name);
+            assert_eq!((d("u_t_a"), d("u_t_b")), (0.0, 0.0));
+            assert_eq!(u.valve_a, (d("u_p") + d("u_s_a") + d("u_t_a")).clamp(0.0, 1.0));
+            assert_eq!(u.valve_b, (d("u_p") + d("u_s_b") + d("u_t_b")).clamp(0.0, 1.0));
+        }
+    }
+
+    #[test]
+    fn reset_forgets_the_filters() {
+        // Hold both lines at charge (ΔP̄ = 0, u_p = gain = 0.5), then step line B to P0 + 1 MPa.
+        // Without reset the mean filter (Eq. 4.19, τ1 = 50 ms) moves 1 − e^(−0.02/0.05) = 33%
+        // of the step in one 20 ms update: ΔP̄ = 0.33 MPa, inside the ramp of Fig. 4.15, so
+        // u_p = 0.5·(2 − 0.33/0.2) = 0.176. After a reset the first sample initializes the
+        // filters: ΔP̄ = 1 MPa and u_p = 0.
+        let (mut vl, p0) = testbed_vl();
+        let step = measurement(p0, p0 + 1e6);
+        settle(&mut vl, p0, p0);
+        let u = vl.update(&step, &Reference::default(), DT_S);
+        let moved = -(-DT_S / 0.05f64).exp_m1() * 1e6;
+        let expected = 0.5 * (2.0 - moved / 0.2e6);
+        assert!(
+            (u.valve_a - expected).abs() < 1e-9,
+            "filtered: {} vs {expected}",
+            u.valve_a
+        );
+        assert!((0.17..0.18).contains(&expected));
+
+        settle(&mut vl, p0, p0);
+        vl.reset();
+        assert_eq!(diagnostic(&vl, "u_p"), 0.0, "terms cleared");
+        let u = vl.update(&step, &Reference::default(), DT_S);
+        assert_eq!((u.valve_a, u.valve_b), (0.0, 0.0), "no memory of the held pressures");
+    }
+}

@@ -19,11 +19,14 @@ fn advance(c: &mut Criterion) {
         let mut k = 0u64;
         group.bench_function(name, |b| {
             b.iter(|| {
-                // A slow back-and-forth so the plant keeps moving (and, at 61 kg, oscillating).
+                // Track a slow sine (0.15 m at 0.08 Hz) with a proportional loop and the
+                // dead-zone inverse, like the Ch. 5 outer loop: the rod keeps moving, reverses
+                // through stiction, and at 61 kg the lines run into the limit cycle.
                 k += 1;
-                let current = if (k / 100) % 2 == 0 { 1100.0 } else { -1100.0 };
+                let reference_m = 0.25 + 0.15 * (k as f64 * 0.02 * 0.5).sin();
+                let demand = (3.0 * (reference_m - plant.state().position_m)).clamp(-1.0, 1.0);
                 let command = Command {
-                    pump_current_ma: current,
+                    pump_current_ma: demand.signum() * (630.0 + demand.abs() * 1020.0),
                     ..Command::default()
                 };
                 black_box(plant.advance(black_box(&command), 0.02))

@@ -114,7 +114,8 @@ pub struct FluidParams {
     pub bulk_modulus_pa: f64,
     /// Relative drop r of the bulk modulus near atmosphere (0 = constant β, the default).
     ///
-    /// β(p) = β·(1 − r·exp(−p_abs/p_air)); r = 0.335, p_air = 2.33 MPa fit the measurements the
+    /// β(p) = β·(1 − r·exp(−p/p_air)) with p the gauge pressure (floored at 0); r = 0.335,
+    /// p_air = 2.33 MPa fit the measurements the
     /// thesis quotes in §2.1.1 (1132 MPa near atmosphere, 1631 MPa at 5 MPa, 1686 MPa at 10 MPa,
     /// air-free 1701 MPa) within 0.5%.
     pub entrained_air_drop: f64,

@@ -33,7 +33,7 @@
 //!
 //! Every substep also books the energy account ([`EnergyAccount`]).
 
-use crate::params::{ATMOSPHERIC_PRESSURE_PA, PlantParams, ShuttleModel};
+use crate::params::{PlantParams, ShuttleModel};
 use serde::{Deserialize, Serialize};
 
 /// Commands held over one control period (ZOH, DESIGN §2.4).
@@ -531,8 +531,7 @@ impl Plant {
         if f.entrained_air_drop == 0.0 {
             f.bulk_modulus_pa
         } else {
-            let p_abs = (p + ATMOSPHERIC_PRESSURE_PA).max(0.0);
-            f.bulk_modulus_pa * (1.0 - f.entrained_air_drop * (-p_abs / f.entrained_air_pressure_scale_pa).exp())
+            f.bulk_modulus_pa * (1.0 - f.entrained_air_drop * (-p.max(0.0) / f.entrained_air_pressure_scale_pa).exp())
         }
     }
 
@@ -694,7 +693,13 @@ impl Plant {
         let v_half = s.velocity_m_per_s + dv1;
         n.position_m = s.position_m + h * v_half;
         let (va, vb) = d.volumes(s.position_m + 0.5 * h * v_half);
-        let q_pump = self.pump_flow(delta_mid, n.shaft_angle_rad)
+        let mut angle_mid = s.shaft_angle_rad;
+        if self.params.pump.flow_ripple_fraction != 0.0 {
+            let turn = h * self.shaft_speed_rpm * std::f64::consts::TAU / 60.0;
+            angle_mid += 0.5 * turn;
+            n.shaft_angle_rad = (s.shaft_angle_rad + turn).rem_euclid(std::f64::consts::TAU);
+        }
+        let q_pump = self.pump_flow(delta_mid, angle_mid)
             - self.params.pump.cross_port_leakage_m3_per_s_pa * (s.pressure_a_pa - s.pressure_b_pa);
         let shuttle_g = self.shuttle_conductances(spool_mid);
         let g_fcv = v.flow_control_conductance_m3_per_s_pa;
