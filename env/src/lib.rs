@@ -11,7 +11,9 @@
 //! - [`sensors`]: noise, low-pass, quantization and delay (§2.4);
 //! - [`reference`]: desired trajectories (Eq. 3.13 shaping);
 //! - [`scenario`]: scenario files and seeded randomization (§2.5);
-//! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting.
+//! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting;
+//! - [`task`]: observation, action, reward and episode end for learning agents (DESIGN §4);
+//! - [`vector`]: many tasks stepped in one call, in parallel (rayon).
 //!
 //! ```
 //! use valveless_env::{config, plant::{Plant, Command}};
@@ -30,6 +32,8 @@ pub mod plant;
 pub mod reference;
 pub mod scenario;
 pub mod sensors;
+pub mod task;
 pub mod units;
+pub mod vector;
 
 pub use error::{EnvError, Result};

@@ -1,0 +1,288 @@
+//! Many [`Task`]s stepped in one call (DESIGN §4: the Rust-batched vector environment).
+//!
+//! Environments are independent, so the batch is split over a rayon pool when it has at least
+//! [`PARALLEL_MIN_BATCH`] environments; every environment owns its seeds and noise streams,
+//! which makes results bitwise identical for any thread count. Finished episodes reset
+//! automatically by one of gymnasium's two rules ([`AutoReset`]).
+
+use crate::error::{EnvError, Result};
+use crate::scenario::Scenario;
+use crate::task::{Task, TaskConfig};
+use rayon::prelude::*;
+
+/// Below this many environments the batch steps on the calling thread.
+pub const PARALLEL_MIN_BATCH: usize = 8;
+
+/// What happens to an environment whose episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AutoReset {
+    /// gymnasium's `NEXT_STEP`: the step after the end resets it, ignores its action and
+    /// reports the first observation with reward 0.
+    NextStep,
+    /// gymnasium's `SAME_STEP` (and SB3's rule): it resets within the step that ended it; the
+    /// last observation of the ended episode goes to the `final_observations` buffer.
+    SameStep,
+}
+
+/// Output buffers of [`VecTask::step`], each with one row per environment.
+pub struct BatchOutput<'a> {
+    /// Observations, `num_envs × observation_size`.
+    pub observations: &'a mut [f32],
+    /// Rewards.
+    pub rewards: &'a mut [f64],
+    /// Terminated flags (safety events).
+    pub terminated: &'a mut [bool],
+    /// Truncated flags (duration reached).
+    pub truncated: &'a mut [bool],
+    /// With [`AutoReset::SameStep`]: the last observation of an episode that ended in this step
+    /// (rows of other environments are left untouched). `num_envs × observation_size`.
+    pub final_observations: &'a mut [f32],
+}
+
+/// A batch of tasks on one scenario and configuration.
+pub struct VecTask {
+    tasks: Vec<Task>,
+    pending_reset: Vec<bool>,
+    autoreset: AutoReset,
+    pool: rayon::ThreadPool,
+    observation_size: usize,
+}
+
+impl VecTask {
+    /// `seeds.len()` tasks, task i first seeded with `seeds[i]`, stepping on `threads` threads
+    /// (0 = one per core).
+    pub fn new(
+        scenario: &Scenario,
+        config: TaskConfig,
+        seeds: &[u64],
+        autoreset: AutoReset,
+        threads: usize,
+    ) -> Result<Self> {
+        if seeds.is_empty() {
+            return Err(EnvError::InvalidInput {
+                field: "num_envs",
+                value: 0.0,
+                reason: "a vector environment needs at least one environment",
+            });
+        }
+        let tasks = seeds
+            .iter()
+            .map(|&seed| Task::new(scenario.clone(), config, seed))
+            .collect::<Result<Vec<_>>>()?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|_| EnvError::InvalidInput {
+                field: "num_threads",
+                value: threads as f64,
+                reason: "cannot start a thread pool of this size",
+            })?;
+        let observation_size = tasks[0].observation_size();
+        Ok(Self {
+            pending_reset: vec![false; tasks.len()],
+            tasks,
+            autoreset,
+            pool,
+            observation_size,
+        })
+    }
+
+    /// Number of environments.
+    pub fn num_envs(&self) -> usize {
+        self.tasks.len()
+    }
+
+    /// Entries per observation row.
+    pub fn observation_size(&self) -> usize {
+        self.observation_size
+    }
+
+    /// Entries per action row.
+    pub fn action_size(&self) -> usize {
+        self.tasks[0].config().action_size()
+    }
+
+    /// The tasks (for `info`, layouts, attributes).
+    pub fn tasks(&self) -> &[Task] {
+        &self.tasks
+    }
+
+    /// Resets every environment (restarting task i's seed stream at `seeds[i]` if given) and
+    /// writes the first observations.
+    pub fn reset(&mut self, seeds: Option<&[u64]>, observations: &mut [f32]) -> Result<()> {
+        self.check_rows("observations", observations.len(), self.observation_size)?;
+        if let Some(seeds) = seeds {
+            self.check_rows("seeds", seeds.len(), 1)?;
+        }
+        let n = self.observation_size;
+        for (i, (task, row)) in self.tasks.iter_mut().zip(observations.chunks_mut(n)).enumerate() {
+            task.reset(seeds.map(|s| s[i]))?;
+            task.observe(row);
+        }
+        self.pending_reset.iter_mut().for_each(|p| *p = false);
+        Ok(())
+    }
+
+    /// Steps every environment with its row of `actions`, auto-resetting per [`AutoReset`].
+    /// On an invalid action nothing is stepped and the error names the environment.
+    pub fn step(&mut self, actions: &[f32], out: BatchOutput<'_>) -> Result<()> {
+        let (n_obs, n_act) = (self.observation_size, self.action_size());
+        self.check_rows("actions", actions.len(), n_act)?;
+        self.check_rows("observations", out.observations.len(), n_obs)?;
+        self.check_rows("final_observations", out.final_observations.len(), n_obs)?;
+        for (name, len) in [
+            ("rewards", out.rewards.len()),
+            ("terminated", out.terminated.len()),
+            ("truncated", out.truncated.len()),
+        ] {
+            self.check_rows(name, len, 1)?;
+        }
+        for (i, (task, row)) in self.tasks.iter().zip(actions.chunks(n_act)).enumerate() {
+            if let Err(e) = task.command(row) {
+                return Err(EnvError::InvalidInput {
+                    field: "actions",
+                    value: i as f64,
+                    reason: match e {
+                        EnvError::InvalidInput { reason, .. } => reason,
+                        _ => "invalid action",
+                    },
+                });
+            }
+        }
+        let autoreset = self.autoreset;
+        let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.current_num_threads() > 1;
+        let step_one = |task: &mut Task, pending: &mut bool, action: &[f32], obs: &mut [f32], final_obs: &mut [f32]| {
+            if *pending {
+                task.reset(None)?;
+                task.observe(obs);
+                *pending = false;
+                return Ok((0.0, false, false));
+            }
+            let t = task.step(action)?;
+            task.observe(obs);
+            if t.terminated || t.truncated {
+                match autoreset {
+                    AutoReset::NextStep => *pending = true,
+                    AutoReset::SameStep => {
+                        final_obs.copy_from_slice(obs);
+                        task.reset(None)?;
+                        task.observe(obs);
+                    }
+                }
+            }
+            Ok((t.reward, t.terminated, t.truncated))
+        };
+        let results: Vec<Result<(f64, bool, bool)>> = if parallel {
+            let (tasks, pending) = (&mut self.tasks, &mut self.pending_reset);
+            self.pool.install(|| {
+                tasks
+                    .par_iter_mut()
+                    .zip(pending.par_iter_mut())
+                    .zip(actions.par_chunks(n_act))
+                    .zip(out.observations.par_chunks_mut(n_obs))
+                    .zip(out.final_observations.par_chunks_mut(n_obs))
+                    .map(|((((t, p), a), o), f)| step_one(t, p, a, o, f))
+                    .collect()
+            })
+        } else {
+            self.tasks
+                .iter_mut()
+                .zip(self.pending_reset.iter_mut())
+                .zip(actions.chunks(n_act))
+                .zip(out.observations.chunks_mut(n_obs))
+                .zip(out.final_observations.chunks_mut(n_obs))
+                .map(|((((t, p), a), o), f)| step_one(t, p, a, o, f))
+                .collect()
+        };
+        for (i, result) in results.into_iter().enumerate() {
+            (out.rewards[i], out.terminated[i], out.truncated[i]) = result?;
+        }
+        Ok(())
+    }
+
+    fn check_rows(&self, name: &'static str, len: usize, row: usize) -> Result<()> {
+        if len == self.tasks.len() * row {
+            Ok(())
+        } else {
+            Err(EnvError::InvalidInput {
+                field: name,
+                value: len as f64,
+                reason: "buffer length must be num_envs × row size",
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs `steps` periods of a fixed action pattern and returns every output row.
+    fn run(threads: usize, autoreset: AutoReset, seeds: &[u64], steps: usize) -> Vec<(Vec<f32>, f64, bool, bool)> {
+        let scenario = Scenario::builtin("randomized").unwrap();
+        let mut v = VecTask::new(&scenario, TaskConfig::default(), seeds, autoreset, threads).unwrap();
+        let (n, o) = (v.num_envs(), v.observation_size());
+        let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
+        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        v.reset(Some(seeds), &mut obs).unwrap();
+        let mut rows = Vec::new();
+        for k in 0..steps {
+            let actions: Vec<f32> = (0..n).map(|i| (0.37 * (k + i) as f32).sin()).collect();
+            let out = BatchOutput {
+                observations: &mut obs,
+                rewards: &mut r,
+                terminated: &mut te,
+                truncated: &mut tr,
+                final_observations: &mut fin,
+            };
+            v.step(&actions, out).unwrap();
+            for i in 0..n {
+                rows.push((obs[i * o..(i + 1) * o].to_vec(), r[i], te[i], tr[i]));
+            }
+        }
+        rows
+    }
+
+    #[test]
+    fn results_are_identical_on_one_and_two_threads() {
+        let seeds: Vec<u64> = (0..16).collect();
+        assert_eq!(
+            run(1, AutoReset::SameStep, &seeds, 300),
+            run(2, AutoReset::SameStep, &seeds, 300)
+        );
+    }
+
+    #[test]
+    fn vector_equals_single_tasks_env_by_env() {
+        let seeds = [5, 9];
+        let batch = run(2, AutoReset::NextStep, &seeds, 120);
+        for (i, &seed) in seeds.iter().enumerate() {
+            let mut t = Task::new(Scenario::builtin("randomized").unwrap(), TaskConfig::default(), seed).unwrap();
+            t.reset(Some(seed)).unwrap();
+            let mut obs = vec![0.0; t.observation_size()];
+            for k in 0..120 {
+                let tr = t.step(&[(0.37 * (k + i) as f32).sin()]).unwrap();
+                t.observe(&mut obs);
+                let row = &batch[k * seeds.len() + i];
+                assert_eq!(
+                    (&row.0, row.1, row.2, row.3),
+                    (&obs, tr.reward, tr.terminated, tr.truncated),
+                    "env {i} step {k}"
+                );
+                if tr.terminated || tr.truncated {
+                    break;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn wrong_buffer_sizes_and_actions_are_errors() {
+        let scenario = Scenario::builtin("randomized").unwrap();
+        let mut v = VecTask::new(&scenario, TaskConfig::default(), &[1, 2], AutoReset::SameStep, 1).unwrap();
+        let mut obs = vec![0.0; 3];
+        let e = v.reset(None, &mut obs).unwrap_err().to_string();
+        assert!(e.contains("observations"), "{e}");
+        assert!(VecTask::new(&scenario, TaskConfig::default(), &[], AutoReset::SameStep, 1).is_err());
+    }
+}
