@@ -150,6 +150,7 @@ mod tests {
             period_s: 0.02,
             charge_pressure_pa: 1.0e6,
             rows,
+            ..Trace::default()
         }
     }
 

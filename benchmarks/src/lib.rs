@@ -3,13 +3,19 @@
 //! Closed-loop episodes, the criteria that judge them, the thesis reproductions and the
 //! `valveless` command line (DESIGN §6).
 //!
+//! - [`bench`]: running a suite in parallel, scoring and ranking (the leaderboard);
 //! - [`runner`]: one episode of a controller on an environment, recorded as a [`trace::Trace`];
 //! - [`criteria`]: the documented oscillation and energy-efficiency criteria of Tables 5.2/5.3;
+//! - [`metrics`]: the benchmark metrics of DESIGN §6, defined once;
 //! - [`reproduce`]: the reproductions `table-5.2` and `table-5.3`;
+//! - [`suite`]: benchmark suites as versioned data files;
 //! - [`plot`]: SVG plots (time series and the pressure plane).
 
+pub mod bench;
 pub mod criteria;
+pub mod metrics;
 pub mod plot;
 pub mod reproduce;
 pub mod runner;
+pub mod suite;
 pub mod trace;

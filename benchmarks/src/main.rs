@@ -1,10 +1,14 @@
 //! The `valveless` command line.
 
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use valveless_bench::bench::{
+    Results, leaderboard_markdown, rank_with, resolve_controllers, run_one, run_suite, runs_csv, scenario_markdown,
+};
 use valveless_bench::plot::write_episode_svgs;
 use valveless_bench::reproduce::{REPRODUCTIONS, format_table, reproduce, to_json};
+use valveless_bench::suite::Suite;
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +36,63 @@ enum Command {
         /// Seed of the sensor noise.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+    },
+    /// Run a benchmark suite: every (controller, scenario, seed) in parallel, scored and ranked.
+    Bench {
+        /// Suite: a built-in name (thesis-v1, robustness-v1) or a suite file.
+        #[arg(long, default_value = "thesis-v1")]
+        suite: String,
+        /// Controllers, comma-separated (e.g. `p,p+vl`); `all` = every registered classical one.
+        #[arg(long, default_value = "all")]
+        controllers: String,
+        /// Number of seeds (1…n) per (controller, scenario).
+        #[arg(long, default_value_t = 5)]
+        seeds: u64,
+        /// Write the results (schema valveless.results/1) to this JSON file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write one CSV row per run to this file.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write the leaderboard and the per-scenario scores as Markdown to this file.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+        /// Write SVG plots of each controller's seed-1 episode per scenario into this directory.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Worker threads (0 = one per core). Results do not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Merge result files and print the ranked leaderboard.
+    Leaderboard {
+        /// Result files written by `valveless bench --json`.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+        /// Print Markdown (with the per-scenario table) instead of the terminal table.
+        #[arg(long)]
+        markdown: bool,
+    },
+    /// Run one episode and print its metrics (and plot it).
+    Show {
+        /// Controller spec, e.g. `p+vl`.
+        #[arg(long)]
+        controller: String,
+        /// Scenario: a scenario of the suite.
+        #[arg(long)]
+        scenario: String,
+        /// Suite the scenario belongs to.
+        #[arg(long, default_value = "thesis-v1")]
+        suite: String,
+        /// Episode seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write SVG plots (tracking, command, pressures, pressure plane) into this directory.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -74,5 +135,204 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
+        Command::Bench {
+            suite,
+            controllers,
+            seeds,
+            json,
+            csv,
+            markdown,
+            plot,
+            threads,
+            quiet,
+        } => {
+            let suite = Suite::load(&suite).map_err(|e| e.to_string())?;
+            let controllers = resolve_controllers(&controllers)?;
+            if seeds == 0 {
+                return Err("--seeds must be at least 1".into());
+            }
+            let seeds: Vec<u64> = (1..=seeds).collect();
+            let pool = rayon_pool(threads)?;
+            let total = controllers.len() * suite.scenarios.len() * seeds.len();
+            let bar = progress_bar(total as u64, quiet);
+            let results =
+                pool.install(|| run_suite(&suite, &controllers, &seeds, &|done, _| bar.set_position(done as u64)));
+            bar.finish_and_clear();
+            println!(
+                "suite `{}` v{}: {} controllers × {} scenarios × {} seeds = {} runs in {:.1} s\n",
+                suite.name,
+                suite.version,
+                controllers.len(),
+                suite.scenarios.len(),
+                seeds.len(),
+                results.runs.len(),
+                results.wall_time_s
+            );
+            println!("{}", leaderboard_markdown(&results.leaderboard));
+            for r in results.runs.iter().filter(|r| r.failed) {
+                println!(
+                    "failed: {} on {} seed {}: {}",
+                    r.controller,
+                    r.scenario,
+                    r.seed,
+                    r.failure.as_deref().unwrap_or("")
+                );
+            }
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
+                write_atomically(&path, &text)?;
+            }
+            if let Some(path) = csv {
+                write_atomically(&path, &runs_csv(&results.runs))?;
+            }
+            if let Some(path) = markdown {
+                let text = format!(
+                    "## Leaderboard: suite `{}` v{}, seeds 1…{}\n\n{}\n### Score per scenario\n\n{}",
+                    suite.name,
+                    suite.version,
+                    seeds.len(),
+                    leaderboard_markdown(&results.leaderboard),
+                    scenario_markdown(&results.leaderboard)
+                );
+                write_atomically(&path, &text)?;
+            }
+            if let Some(dir) = plot {
+                for controller in &controllers {
+                    for (i, s) in suite.scenarios.iter().enumerate() {
+                        show_episode(
+                            &suite,
+                            controller,
+                            i,
+                            1,
+                            Some(&dir),
+                            &format!("{}-{}", s.name, controller),
+                        )?;
+                    }
+                }
+                println!("plots written to {}", dir.display());
+            }
+            Ok(())
+        }
+        Command::Leaderboard { results, markdown } => {
+            let mut runs = Vec::new();
+            let mut order: Vec<String> = Vec::new();
+            for path in &results {
+                let text =
+                    std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+                let r: Results = serde_json::from_str(&text)
+                    .map_err(|e| format!("{}: not a valveless results file: {e}", path.display()))?;
+                if r.schema != valveless_bench::bench::RESULTS_SCHEMA {
+                    return Err(format!(
+                        "{}: schema `{}` is not {}",
+                        path.display(),
+                        r.schema,
+                        valveless_bench::bench::RESULTS_SCHEMA
+                    ));
+                }
+                for (scenario, _) in &r.presets {
+                    if !order.contains(scenario) {
+                        order.push(scenario.clone());
+                    }
+                }
+                for run in r.runs {
+                    // A later file replaces an earlier run of the same (controller, scenario, seed).
+                    runs.retain(|x: &valveless_bench::bench::RunResult| {
+                        !(x.controller == run.controller && x.scenario == run.scenario && x.seed == run.seed)
+                    });
+                    runs.push(run);
+                }
+            }
+            let rows = rank_with(&runs, &order);
+            print!("{}", leaderboard_markdown(&rows));
+            if markdown {
+                print!("\n{}", scenario_markdown(&rows));
+            }
+            Ok(())
+        }
+        Command::Show {
+            controller,
+            scenario,
+            suite,
+            seed,
+            plot,
+        } => {
+            let suite = Suite::load(&suite).map_err(|e| e.to_string())?;
+            let index = suite.scenarios.iter().position(|s| s.name == scenario).ok_or_else(|| {
+                let names: Vec<&str> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
+                format!(
+                    "suite `{}` has no scenario `{scenario}` (it has: {})",
+                    suite.name,
+                    names.join(", ")
+                )
+            })?;
+            resolve_controllers(&controller)?;
+            let result = run_one(&suite, &controller, index, seed);
+            println!("{}", serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?);
+            if let Some(dir) = plot {
+                show_episode(
+                    &suite,
+                    &controller,
+                    index,
+                    seed,
+                    Some(&dir),
+                    &format!("{scenario}-{controller}"),
+                )?;
+                println!("plots written to {}", dir.display());
+            }
+            Ok(())
+        }
     }
+}
+
+/// Runs one episode again and writes its plots.
+fn show_episode(
+    suite: &Suite,
+    controller: &str,
+    index: usize,
+    seed: u64,
+    dir: Option<&Path>,
+    stem: &str,
+) -> Result<(), String> {
+    let s = &suite.scenarios[index];
+    let episode = s.scenario.sample(seed).map_err(|e| e.to_string())?;
+    let mut c = valveless_controllers::make(controller, &episode.nominal, &serde_json::Value::Null)
+        .map_err(|e| e.to_string())?;
+    let run = valveless_bench::runner::run_episode(episode, c.as_mut());
+    if let Some(dir) = dir {
+        let stem = stem.replace('+', "_");
+        write_episode_svgs(
+            &run.trace,
+            dir,
+            &stem,
+            &format!("{} on {} (seed {seed})", controller, s.name),
+        )
+        .map_err(|e| format!("{}: cannot write plots: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so a reader never sees half.
+fn write_atomically(path: &Path, text: &str) -> Result<(), String> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| format!("{}: cannot write: {e}", path.display()))
+}
+
+fn rayon_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| format!("--threads {threads}: {e}"))
+}
+
+fn progress_bar(total: u64, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs {elapsed}") {
+        bar.set_style(style);
+    }
+    bar
 }

@@ -537,6 +537,7 @@ mod tests {
                     reference_m: 0.1 * w.sin(),
                     measured_position_m: 0.1 * w.sin(),
                     position_m: 0.1 * (w - 0.2).sin(),
+                    reference_end_m: 0.1 * w.sin(),
                     velocity_m_per_s: 0.1 * w.cos(),
                     pressure_a_pa: p_a,
                     pressure_b_pa: p_b,
@@ -554,6 +555,7 @@ mod tests {
             period_s,
             charge_pressure_pa: CHARGE_PA,
             rows,
+            ..Trace::default()
         }
     }
 
@@ -682,6 +684,7 @@ mod tests {
             period_s: 0.02,
             charge_pressure_pa: CHARGE_PA,
             rows: Vec::new(),
+            ..Trace::default()
         };
         let constant = Trace {
             rows: vec![TraceRow::default(); 3],

@@ -32,11 +32,16 @@ pub fn run_env(mut env: Env, controller: &mut dyn Controller) -> Run {
         period_s: env.period_s(),
         charge_pressure_pa: env.plant().params().valves.charge_pressure_pa,
         rows: Vec::with_capacity(env.periods()),
+        compute_ns: Vec::with_capacity(env.periods()),
     };
     let dt = env.period_s();
     let mut observation = *env.observation();
     loop {
+        let started = std::time::Instant::now();
         let command = controller.update(&observation.measurement, &observation.reference, dt);
+        trace
+            .compute_ns
+            .push(started.elapsed().as_nanos().min(u128::from(u32::MAX)) as u32);
         let step = match env.step(&command) {
             Ok(step) => step,
             Err(e) => {

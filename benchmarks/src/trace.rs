@@ -15,6 +15,8 @@ pub struct TraceRow {
     pub measured_position_m: f64,
     /// True position at the end of the period [m].
     pub position_m: f64,
+    /// Reference position at the end of the period [m] (compared with `position_m`).
+    pub reference_end_m: f64,
     /// True velocity at the end of the period [m/s].
     pub velocity_m_per_s: f64,
     /// True p_a at the end of the period [Pa].
@@ -44,6 +46,9 @@ pub struct Trace {
     pub period_s: f64,
     /// Charge pressure of the plant [Pa], the reference line of the pressure plots.
     pub charge_pressure_pa: f64,
+    /// Controller compute time per update [ns], one entry per period (measured, not
+    /// reproducible; kept out of every other metric).
+    pub compute_ns: Vec<u32>,
     /// The rows, in time order.
     pub rows: Vec<TraceRow>,
 }
@@ -56,6 +61,7 @@ impl Trace {
             reference_m: before.reference.position_m,
             measured_position_m: before.measurement.position_m,
             position_m: step.state.position_m,
+            reference_end_m: step.observation.reference.position_m,
             velocity_m_per_s: step.state.velocity_m_per_s,
             pressure_a_pa: step.state.pressure_a_pa,
             pressure_b_pa: step.state.pressure_b_pa,

@@ -1,0 +1,449 @@
+//! Running a suite: every (controller, scenario, seed) in parallel, scored and ranked
+//! (DESIGN §6; `valveless bench`).
+//!
+//! **Failure.** A run fails — recorded with its reason, scored 0, and the benchmark goes on —
+//! when the controller returns a non-finite command, when the true state becomes non-finite,
+//! when it hits a safety limit (a relief valve opens, a line cavitates or the rod reaches an end
+//! stop: [`valveless_env::plant::StepEvents`]), or when it diverges (|x_d − x| above
+//! [`DIVERGENCE_M`]).
+//!
+//! **Score** (higher is better, 0…100), per run:
+//! `score = 100·exp(−rms_error_m / SCORE_ERROR_SCALE_M) · (1/2 if oscillation) · (4/5 if not
+//! efficient)`, 0 for a failed run. A controller's score is the mean over all its runs (every
+//! scenario and seed weighs the same); its scenario scores are the means over seeds. Ties (equal
+//! scores to 1e-9) share a rank, listed by name. Compute times are measured apart and never enter
+//! the score, so results other than `compute_ns_per_update` are identical on any thread count.
+
+use crate::metrics::{Metrics, compute};
+use crate::runner::run_episode;
+use crate::suite::{Suite, SuiteInfo};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use valveless_controllers::{controller_names, make};
+
+/// Tracking error scale of the score [m]: an RMS error of 20 mm scores 100/e ≈ 37.
+pub const SCORE_ERROR_SCALE_M: f64 = 0.02;
+/// Tracking error beyond which a run counts as diverged [m].
+pub const DIVERGENCE_M: f64 = 0.25;
+/// Schema identifier of result files.
+pub const RESULTS_SCHEMA: &str = "valveless.results/1";
+
+/// One (controller, scenario, seed) run.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct RunResult {
+    /// Controller spec, e.g. `"p+vl"`.
+    pub controller: String,
+    /// Scenario name within the suite.
+    pub scenario: String,
+    /// Episode seed.
+    pub seed: u64,
+    /// The metrics (of the part that ran, for a failed run).
+    pub metrics: Metrics,
+    /// Whether the run failed.
+    pub failed: bool,
+    /// Why it failed.
+    pub failure: Option<String>,
+    /// The run's score (0 if failed).
+    pub score: f64,
+}
+
+/// One leaderboard row.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct LeaderboardRow {
+    /// Rank, 1 = best; equal scores share a rank.
+    pub rank: usize,
+    /// Controller spec.
+    pub controller: String,
+    /// Mean score over its runs.
+    pub score: f64,
+    /// Mean RMS tracking error over its runs that did not fail [m].
+    pub mean_rms_error_m: f64,
+    /// Runs that failed.
+    pub failed_runs: usize,
+    /// Runs with pressure oscillation.
+    pub oscillating_runs: usize,
+    /// Total runs.
+    pub runs: usize,
+    /// Median controller update time over its runs [ns] (measured, not part of the score).
+    pub compute_ns_per_update: f64,
+    /// Mean score per scenario, in suite order.
+    pub scenario_scores: Vec<(String, f64)>,
+}
+
+/// A results file (`--json`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Results {
+    /// [`RESULTS_SCHEMA`].
+    pub schema: String,
+    /// Version of the tool that produced it.
+    pub tool_version: String,
+    /// The suite that ran.
+    pub suite: SuiteInfo,
+    /// The seeds of every (controller, scenario).
+    pub seeds: Vec<u64>,
+    /// Preset of each scenario, in suite order.
+    pub presets: Vec<(String, String)>,
+    /// Every run.
+    pub runs: Vec<RunResult>,
+    /// The ranking.
+    pub leaderboard: Vec<LeaderboardRow>,
+    /// Wall time of the run [s] (measured, not reproducible).
+    pub wall_time_s: f64,
+}
+
+/// Expands `all` and checks every controller name up front.
+pub fn resolve_controllers(list: &str) -> Result<Vec<String>, String> {
+    let mut out = Vec::new();
+    for spec in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        if spec == "all" {
+            out.extend(classical_controllers());
+            continue;
+        }
+        let prior = valveless_env::config::preset("testbed").map_err(|e| e.to_string())?;
+        make(spec, &prior, &serde_json::Value::Null).map_err(|e| e.to_string())?;
+        out.push(spec.to_owned());
+    }
+    out.dedup();
+    if out.is_empty() {
+        return Err("no controllers given (e.g. --controllers all or p,p+vl)".into());
+    }
+    Ok(out)
+}
+
+/// Controllers that only act as inner loops (valves or a pump correction), ranked composed.
+pub const INNER_LOOPS: [&str; 2] = ["vl", "vl-pump"];
+
+/// The registered classical controllers as the leaderboard ranks them: each outer loop alone
+/// and with the `vl` inner loop.
+pub fn classical_controllers() -> Vec<String> {
+    let names = controller_names();
+    let outer: Vec<&str> = names.iter().copied().filter(|n| !INNER_LOOPS.contains(n)).collect();
+    outer
+        .iter()
+        .map(|n| n.to_string())
+        .chain(outer.iter().map(|n| format!("{n}+vl")))
+        .collect()
+}
+
+/// Runs every (controller, scenario, seed) of `suite` in parallel; `progress` is called after
+/// each finished run with (done, total).
+pub fn run_suite(
+    suite: &Suite,
+    controllers: &[String],
+    seeds: &[u64],
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Results {
+    let started = std::time::Instant::now();
+    let jobs: Vec<(&String, usize, u64)> = controllers
+        .iter()
+        .flat_map(|c| (0..suite.scenarios.len()).flat_map(move |s| seeds.iter().map(move |&seed| (c, s, seed))))
+        .collect();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let runs: Vec<RunResult> = jobs
+        .par_iter()
+        .map(|&(controller, s, seed)| {
+            let result = run_one(suite, controller, s, seed);
+            progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, jobs.len());
+            result
+        })
+        .collect();
+    let leaderboard = rank(&runs, suite);
+    Results {
+        schema: RESULTS_SCHEMA.into(),
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+        suite: suite.info(),
+        seeds: seeds.to_vec(),
+        presets: suite
+            .scenarios
+            .iter()
+            .map(|s| {
+                let preset = match &s.scenario.plant {
+                    valveless_env::scenario::PlantSource::Preset(p) => p.clone(),
+                    valveless_env::scenario::PlantSource::File(f) => f.display().to_string(),
+                };
+                (s.name.clone(), preset)
+            })
+            .collect(),
+        runs,
+        leaderboard,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    }
+}
+
+/// One run, never panicking on a controller's or scenario's failure.
+pub fn run_one(suite: &Suite, controller: &str, scenario_index: usize, seed: u64) -> RunResult {
+    let s = &suite.scenarios[scenario_index];
+    let mut result = RunResult {
+        controller: controller.into(),
+        scenario: s.name.clone(),
+        seed,
+        metrics: Metrics::default(),
+        failed: true,
+        failure: None,
+        score: 0.0,
+    };
+    let episode = match s.scenario.sample(seed) {
+        Ok(e) => e,
+        Err(e) => {
+            result.failure = Some(format!("scenario: {e}"));
+            return result;
+        }
+    };
+    let max_current_ma = episode.params.pump.max_current_ma;
+    let mut c = match make(controller, &episode.nominal, &serde_json::Value::Null) {
+        Ok(c) => c,
+        Err(e) => {
+            result.failure = Some(e.to_string());
+            return result;
+        }
+    };
+    let run = run_episode(episode, c.as_mut());
+    let energy = *run.env.plant().energy();
+    let events = *run.env.plant().event_counts();
+    result.metrics = compute(&run.trace, &energy, &events, max_current_ma);
+    result.failure = run.failure.or_else(|| failure_of(&run.trace, &result.metrics));
+    result.failed = result.failure.is_some();
+    result.score = if result.failed { 0.0 } else { score(&result.metrics) };
+    result
+}
+
+/// Why a completed run counts as failed, if it does (see the module docs).
+pub fn failure_of(trace: &crate::trace::Trace, m: &Metrics) -> Option<String> {
+    if let Some(row) = trace
+        .rows
+        .iter()
+        .find(|r| !(r.position_m.is_finite() && r.pressure_a_pa.is_finite() && r.pressure_b_pa.is_finite()))
+    {
+        return Some(format!("non-finite state at t = {:.2} s", row.time_s));
+    }
+    if m.safety_events > 0 {
+        return Some(format!(
+            "safety limit: {} relief, {} cavitation, {} end-stop periods",
+            m.relief_events, m.cavitation_events, m.end_stop_events
+        ));
+    }
+    if let Some(row) = trace
+        .rows
+        .iter()
+        .find(|r| (r.reference_end_m - r.position_m).abs() > DIVERGENCE_M)
+    {
+        return Some(format!(
+            "diverged: tracking error above {DIVERGENCE_M} m at t = {:.2} s",
+            row.time_s
+        ));
+    }
+    None
+}
+
+/// The score of a run that did not fail (module docs).
+pub fn score(m: &Metrics) -> f64 {
+    let mut s = 100.0 * (-m.rms_error_m / SCORE_ERROR_SCALE_M).exp();
+    if m.oscillation {
+        s *= 0.5;
+    }
+    if !m.efficient {
+        s *= 0.8;
+    }
+    s
+}
+
+/// Ranks the controllers of `runs` (any order; `suite` orders the scenario columns).
+pub fn rank(runs: &[RunResult], suite: &Suite) -> Vec<LeaderboardRow> {
+    let scenario_order: Vec<String> = suite.scenarios.iter().map(|s| s.name.clone()).collect();
+    rank_with(runs, &scenario_order)
+}
+
+/// [`rank`] with an explicit scenario order (for merged result files).
+pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<LeaderboardRow> {
+    let mut controllers: Vec<&str> = runs.iter().map(|r| r.controller.as_str()).collect();
+    controllers.sort_unstable();
+    controllers.dedup();
+    let mut rows: Vec<LeaderboardRow> = controllers
+        .iter()
+        .map(|&c| {
+            let mine: Vec<&RunResult> = runs.iter().filter(|r| r.controller == c).collect();
+            let ok: Vec<&&RunResult> = mine.iter().filter(|r| !r.failed).collect();
+            let mean =
+                |xs: &mut dyn Iterator<Item = f64>, n: usize| if n == 0 { 0.0 } else { xs.sum::<f64>() / n as f64 };
+            let mut compute: Vec<f64> = mine.iter().map(|r| r.metrics.compute_ns_per_update).collect();
+            compute.sort_by(f64::total_cmp);
+            LeaderboardRow {
+                rank: 0,
+                controller: c.into(),
+                score: mean(&mut mine.iter().map(|r| r.score), mine.len()),
+                mean_rms_error_m: mean(&mut ok.iter().map(|r| r.metrics.rms_error_m), ok.len()),
+                failed_runs: mine.len() - ok.len(),
+                oscillating_runs: mine.iter().filter(|r| r.metrics.oscillation).count(),
+                runs: mine.len(),
+                compute_ns_per_update: compute.get(compute.len() / 2).copied().unwrap_or(0.0),
+                scenario_scores: scenario_order
+                    .iter()
+                    .filter_map(|s| {
+                        let of: Vec<f64> = mine.iter().filter(|r| &r.scenario == s).map(|r| r.score).collect();
+                        (!of.is_empty()).then(|| (s.clone(), of.iter().sum::<f64>() / of.len() as f64))
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    rows.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then_with(|| a.controller.cmp(&b.controller))
+    });
+    for i in 0..rows.len() {
+        rows[i].rank = if i > 0 && (rows[i].score - rows[i - 1].score).abs() < 1e-9 {
+            rows[i - 1].rank
+        } else {
+            i + 1
+        };
+    }
+    rows
+}
+
+/// The leaderboard as a Markdown table (also readable in a terminal).
+pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
+    let mut out = String::from(
+        "| rank | controller | score | mean RMS error [mm] | failed | oscillating | runs | compute [ns/update] |\n|---:|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        out += &format!(
+            "| {} | `{}` | {:.1} | {:.2} | {} | {} | {} | {:.0} |\n",
+            r.rank,
+            r.controller,
+            r.score,
+            r.mean_rms_error_m * 1e3,
+            r.failed_runs,
+            r.oscillating_runs,
+            r.runs,
+            r.compute_ns_per_update
+        );
+    }
+    out
+}
+
+/// Scores per scenario as a Markdown table (controllers in leaderboard order).
+pub fn scenario_markdown(rows: &[LeaderboardRow]) -> String {
+    let Some(first) = rows.first() else {
+        return String::new();
+    };
+    let names: Vec<&str> = first.scenario_scores.iter().map(|(s, _)| s.as_str()).collect();
+    let mut out = format!(
+        "| controller | {} |\n|---|{}\n",
+        names.join(" | "),
+        "---:|".repeat(names.len())
+    );
+    for r in rows {
+        let cells: Vec<String> = names
+            .iter()
+            .map(|n| {
+                r.scenario_scores
+                    .iter()
+                    .find(|(s, _)| s == n)
+                    .map_or("–".into(), |(_, v)| format!("{v:.1}"))
+            })
+            .collect();
+        out += &format!("| `{}` | {} |\n", r.controller, cells.join(" | "));
+    }
+    out
+}
+
+/// Every run as CSV, one row per run with every metric.
+pub fn runs_csv(runs: &[RunResult]) -> String {
+    let mut out = String::from(
+        "controller,scenario,seed,failed,score,rms_error_m,max_error_m,steady_state_error_m,overshoot_m,settling_time_s,\
+pressure_oscillation_index_pa,oscillation,efficient,shuttle_switching_per_s,pump_energy_j,regenerated_energy_j,\
+valve_loss_energy_j,charge_energy_j,effort_rms_ma,effort_total_variation_ma,saturation_fraction,safety_events,\
+compute_ns_per_update,failure\n",
+    );
+    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v}"));
+    for r in runs {
+        let m = &r.metrics;
+        out += &format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
+            r.controller,
+            r.scenario,
+            r.seed,
+            r.failed,
+            r.score,
+            m.rms_error_m,
+            m.max_error_m,
+            m.steady_state_error_m,
+            opt(m.overshoot_m),
+            opt(m.settling_time_s),
+            m.pressure_oscillation_index_pa,
+            m.oscillation,
+            m.efficient,
+            m.shuttle_switching_per_s,
+            m.pump_energy_j,
+            m.regenerated_energy_j,
+            m.valve_loss_energy_j,
+            m.charge_energy_j,
+            m.effort_rms_ma,
+            m.effort_total_variation_ma,
+            m.saturation_fraction,
+            m.safety_events,
+            m.compute_ns_per_update,
+            r.failure.as_deref().unwrap_or("").replace('"', "'")
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(controller: &str, scenario: &str, score: f64, failed: bool) -> RunResult {
+        RunResult {
+            controller: controller.into(),
+            scenario: scenario.into(),
+            seed: 1,
+            metrics: Metrics::default(),
+            failed,
+            failure: failed.then(|| "diverged".into()),
+            score,
+        }
+    }
+
+    #[test]
+    fn ranking_orders_by_mean_score_and_shares_ties() {
+        let runs = [
+            run("a", "s1", 50.0, false),
+            run("a", "s2", 30.0, false),
+            run("b", "s1", 40.0, false),
+            run("b", "s2", 40.0, false),
+            run("c", "s1", 80.0, false),
+            run("c", "s2", 0.0, true),
+        ];
+        let rows = rank_with(&runs, &["s1".into(), "s2".into()]);
+        let order: Vec<(&str, usize)> = rows.iter().map(|r| (r.controller.as_str(), r.rank)).collect();
+        assert_eq!(
+            order,
+            [("a", 1), ("b", 1), ("c", 1)],
+            "every mean is 40: one shared rank, by name"
+        );
+        assert_eq!(rows.iter().find(|r| r.controller == "c").unwrap().failed_runs, 1);
+        let rows = rank_with(&runs[..4], &["s1".into(), "s2".into()]);
+        assert_eq!(
+            rows[0].scenario_scores,
+            [("s1".to_string(), 50.0), ("s2".to_string(), 30.0)]
+        );
+    }
+
+    #[test]
+    fn score_penalizes_oscillation_and_inefficiency() {
+        let calm = Metrics {
+            rms_error_m: SCORE_ERROR_SCALE_M,
+            efficient: true,
+            ..Metrics::default()
+        };
+        assert!((score(&calm) - 100.0 / std::f64::consts::E).abs() < 1e-9);
+        let shaky = Metrics {
+            oscillation: true,
+            efficient: false,
+            ..calm.clone()
+        };
+        assert!((score(&shaky) - score(&calm) * 0.4).abs() < 1e-9);
+    }
+}
