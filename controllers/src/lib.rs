@@ -8,7 +8,13 @@
 //! | name | thesis | module |
 //! |---|---|---|
 //! | `p`  | Ch. 5 outer loop, dead-zone compensation §7.1 | [`proportional`] |
+//! | `pd` | §7.3 PD benchmark of Figs. 7.14–7.15, dead-zone compensation §7.1, no integral | [`pd`] |
+//! | `sp` | Ch. 3 singular-perturbation design, Eqs. 3.14–3.19 with case 1 (3.24) or 2 (3.26) | [`singular_perturbation`] |
+//! | `adaptive` | §6.4–6.6, §7.2 discrete indirect adaptive control: model 7.11, square-root RLS, law 7.4/7.8, error dynamics (1 − 0.9z⁻¹)² | [`adaptive`] |
+//! | `hybrid` | §7.4 hybrid adaptive control: continuous law with error dynamics (s + 3)², sampled RLS on filtered regressors (7.18–7.21), model 7.30 (or 7.31) | [`hybrid`] |
 //! | `vl` | §4.4 inner loop on the flow-control valves, u = u_p + u_s + u_t | [`virtual_leakage`] |
+//! | `vl-pump` | §4.5 virtual leakage through the pump command, Eq. 4.21 | [`virtual_leakage_pump`] |
+//! | (estimator) | §6.4–6.5 RLS: standard and square-root (Eqs. 6.19–6.21) forms, dead zone, relative dead zone, projection | [`rls`] |
 //!
 //! Controllers compose with `+`: `p+vl` drives the pump by `p` and the valves by `vl`
 //! ([`composite::Composite`]); [`make`] builds any of them from its name.
@@ -25,12 +31,18 @@
 //! assert!(u.pump_current_ma > 630.0);
 //! ```
 
+pub mod adaptive;
 pub mod composite;
 pub mod dead_zone;
 pub mod filters;
+pub mod hybrid;
+pub mod pd;
 pub mod proportional;
 pub mod registry;
+pub mod rls;
+pub mod singular_perturbation;
 pub mod virtual_leakage;
+pub mod virtual_leakage_pump;
 
 pub use registry::{controller_names, make};
 pub use valveless_env::params::PlantParams;

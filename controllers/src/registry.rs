@@ -5,14 +5,17 @@
 //! fields directly. Unknown fields are errors.
 
 use crate::composite::Composite;
+use crate::pd::{Pd, PdConfig};
 use crate::proportional::{Proportional, ProportionalConfig};
+use crate::singular_perturbation::{SingularPerturbation, SingularPerturbationConfig};
 use crate::virtual_leakage::{VirtualLeakage, VirtualLeakageConfig};
+use crate::virtual_leakage_pump::{VirtualLeakagePump, VirtualLeakagePumpConfig};
 use crate::{Controller, ControllerError, PlantParams};
 use serde::de::DeserializeOwned;
 
 /// Names of the controllers that [`make`] builds (composites join them with `+`).
 pub fn controller_names() -> &'static [&'static str] {
-    &["p", "vl"]
+    &["p", "pd", "sp", "adaptive", "hybrid", "vl", "vl-pump"]
 }
 
 /// Builds the controller `spec` (a name or names joined by `+`) for the nominal plant `prior`.
@@ -48,7 +51,24 @@ fn make_one(
 ) -> Result<Box<dyn Controller>, ControllerError> {
     Ok(match name {
         "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)),
+        "pd" => Box::new(Pd::new(parse::<PdConfig>(name, config)?, prior)),
+        "adaptive" => Box::new(crate::adaptive::Adaptive::new(
+            parse::<crate::adaptive::AdaptiveConfig>(name, config)?,
+            prior,
+        )?),
+        "hybrid" => Box::new(crate::hybrid::Hybrid::new(
+            parse::<crate::hybrid::HybridConfig>(name, config)?,
+            prior,
+        )?),
+        "sp" => Box::new(SingularPerturbation::new(
+            parse::<SingularPerturbationConfig>(name, config)?,
+            prior,
+        )?),
         "vl" => Box::new(VirtualLeakage::new(parse::<VirtualLeakageConfig>(name, config)?, prior)),
+        "vl-pump" => Box::new(VirtualLeakagePump::new(
+            parse::<VirtualLeakagePumpConfig>(name, config)?,
+            prior,
+        )?),
         _ => {
             return Err(ControllerError::UnknownController {
                 name: name.into(),

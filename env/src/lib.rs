@@ -27,6 +27,7 @@
 pub mod config;
 pub mod env;
 pub mod error;
+mod exp;
 pub mod params;
 pub mod plant;
 pub mod reference;

@@ -32,7 +32,18 @@
 //!   compare the default against (DESIGN §2.6, `benchmarks/tests/numerics.rs`).
 //!
 //! Every substep also books the energy account ([`EnergyAccount`]).
+//!
+//! Cost (DESIGN §8): the default scheme is one dependency chain through the velocity, two
+//! friction evaluations and two exponential-Euler weights per substep, so the substep is written
+//! for a short chain and few instructions: reciprocals and products of parameters are derived
+//! once (`Derived`, `Relaxation`); the exponentials are evaluated inline with an error bound
+//! of a few ulp (see `exp_parts`) instead of by libm calls, which also makes the results the same
+//! on every IEEE-754 machine; the loop is compiled once more for the default model features
+//! without their run-time checks; expressions are grouped so that the last-known factor enters
+//! last. All of these change results only by rounding (the unit tests below pin the pieces
+//! against their textbook forms).
 
+use crate::exp::{EXP_ARGUMENT_LIMIT, EXP_INV_STEP, exp_m1, exp_parts};
 use crate::params::{PlantParams, ShuttleModel};
 use serde::{Deserialize, Serialize};
 
@@ -232,7 +243,9 @@ impl Default for Integrator {
 /// tests (`tests/numerics.rs`) pin it against the reference.
 pub const DEFAULT_MAX_SUBSTEP_S: f64 = 5e-4;
 
-/// Quantities derived once from the parameters.
+/// Quantities derived once from the parameters, so that the substep multiplies by reciprocals and
+/// reads products instead of recomputing them (each differs from the quotient it replaces by at most
+/// one rounding).
 #[derive(Clone, Copy, Debug)]
 struct Derived {
     a1: f64,
@@ -241,14 +254,68 @@ struct Derived {
     volume_a: f64,
     volume_b: f64,
     mass: f64,
+    inv_mass: f64,
     weight: f64,
     charge: f64,
     check_open_below: f64,
     flow_per_rev: f64,
+    /// Friction of the extending (index 0, v ≥ 0) and the retracting rod (index 1).
+    friction: [FrictionLevels; 2],
+    /// 1/v_str [s/m].
+    inv_stribeck_velocity: f64,
+    /// 1/v_eps [s/m].
+    inv_regularization_velocity: f64,
+    /// −128/(ln2·v_str²): v² times this is the rounding target of e^(−(v/v_str)²) [s²/m²].
+    stribeck_exp_target: f64,
+    /// −256/(ln2·v_eps): |v| times this is the rounding target of e^(−2|v|/v_eps) [s/m].
+    sign_exp_target: f64,
+    /// 1/Δp_s [1/Pa].
+    inv_shuttle_shift_pressure: f64,
+    /// 1/R_on [m³/(s·Pa)].
+    shuttle_on_conductance: f64,
+    /// Spool overlap s0 of the active shuttle model (0 for the ideal one).
+    shuttle_overlap: f64,
+    /// 1/(1 − s0).
+    inv_shuttle_span: f64,
+    /// β does not depend on the pressure (no entrained air).
+    constant_bulk_modulus: bool,
+    /// The parameters use only the default model features (spool shuttle, no flow ripple,
+    /// constant β), for which the substep loop is compiled without their run-time checks.
+    default_features: bool,
+    /// 1/β for a constant β [1/Pa].
+    inv_bulk_modulus: f64,
+}
+
+/// Friction levels of one direction of motion.
+#[derive(Clone, Copy, Debug)]
+struct FrictionLevels {
+    /// Coulomb friction F_c [N].
+    coulomb: f64,
+    /// F_s − F_c [N].
+    stribeck_drop: f64,
+    /// 2·(F_s − F_c)/v_str [N·s/m], the factor of the Stribeck slope.
+    stribeck_slope: f64,
 }
 
 impl Derived {
     fn new(p: &PlantParams) -> Self {
+        let f = &p.friction;
+        let levels = |scale: f64| {
+            let (breakaway, coulomb) = (f.static_friction_n * scale, f.coulomb_friction_n * scale);
+            FrictionLevels {
+                coulomb,
+                stribeck_drop: breakaway - coulomb,
+                stribeck_slope: (breakaway - coulomb) * 2.0 / f.stribeck_velocity_m_per_s,
+            }
+        };
+        let v = &p.valves;
+        let shuttle_overlap = match v.shuttle_model {
+            ShuttleModel::Spool => v.shuttle_overlap,
+            ShuttleModel::Ideal => 0.0,
+        };
+        let constant_bulk_modulus = p.fluid.entrained_air_drop == 0.0;
+        let default_features =
+            constant_bulk_modulus && v.shuttle_model == ShuttleModel::Spool && p.pump.flow_ripple_fraction == 0.0;
         Self {
             a1: p.cylinder.piston_area_m2(),
             a2: p.cylinder.annulus_area_m2(),
@@ -256,23 +323,58 @@ impl Derived {
             volume_a: p.lines.volume_a_m3,
             volume_b: p.lines.volume_b_m3,
             mass: p.load.moving_mass_kg(),
+            inv_mass: 1.0 / p.load.moving_mass_kg(),
             weight: p.load.moving_mass_kg() * p.load.gravity_m_per_s2,
-            charge: p.valves.charge_pressure_pa,
-            check_open_below: p.valves.charge_pressure_pa - p.valves.check_valve_cracking_pressure_pa,
+            charge: v.charge_pressure_pa,
+            check_open_below: v.charge_pressure_pa - v.check_valve_cracking_pressure_pa,
             flow_per_rev: p.pump.max_displacement_m3_per_rev,
+            friction: [levels(1.0), levels(f.retraction_scale)],
+            inv_stribeck_velocity: 1.0 / f.stribeck_velocity_m_per_s,
+            inv_regularization_velocity: 1.0 / f.regularization_velocity_m_per_s,
+            stribeck_exp_target: -EXP_INV_STEP / (f.stribeck_velocity_m_per_s * f.stribeck_velocity_m_per_s),
+            sign_exp_target: -2.0 * EXP_INV_STEP / f.regularization_velocity_m_per_s,
+            inv_shuttle_shift_pressure: 1.0 / v.shuttle_full_shift_pressure_pa,
+            shuttle_on_conductance: 1.0 / v.shuttle_on_resistance_pa_s_per_m3,
+            shuttle_overlap,
+            inv_shuttle_span: 1.0 / (1.0 - shuttle_overlap),
+            constant_bulk_modulus,
+            default_features,
+            inv_bulk_modulus: 1.0 / p.fluid.bulk_modulus_pa,
         }
     }
 }
 
 impl Derived {
+    /// 0 ≤ x ≤ L.
+    fn in_range(&self, x: f64) -> bool {
+        (0.0..=self.stroke).contains(&x)
+    }
+
     /// (V_a, V_b) at position x, as [`PlantParams::chamber_volumes_m3`] without recomputing areas.
     fn volumes(&self, x: f64) -> (f64, f64) {
-        let x = x.clamp(0.0, self.stroke);
+        let x = clamp(x, 0.0, self.stroke);
         (self.volume_a + self.a1 * x, self.volume_b + self.a2 * (self.stroke - x))
     }
 }
 
-/// Exponential approach factors 1 − exp(−h/τ) of the first-order states for one substep.
+/// `x.clamp(lo, hi)` for `lo ≤ hi`, NaN staying NaN, without the checks of [`f64::clamp`]. Each
+/// selection keeps `x` when the comparison fails, so it compiles to one branch-free max/min
+/// instruction that passes a NaN on.
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if lo > x { lo } else { x };
+    if hi < x { hi } else { x }
+}
+
+/// `x.max(floor)` for a non-NaN `floor`: NaN gives `floor`, like [`f64::max`] (only the sign of a
+/// zero result may differ, which no sum it enters can see).
+#[inline(always)]
+fn at_least(x: f64, floor: f64) -> f64 {
+    if x > floor { x } else { floor }
+}
+
+/// Exponential approach factors 1 − exp(−h/τ) of the first-order states for one substep, and the
+/// other products of the substep h with constants.
 #[derive(Clone, Copy, Debug, Default)]
 struct Relaxation {
     substep_s: f64,
@@ -283,6 +385,14 @@ struct Relaxation {
     pump_half: f64,
     shuttle_half: f64,
     flow_control_half: f64,
+    /// h/2 [s].
+    half_substep_s: f64,
+    /// (h/2)/m [s/kg], the factor of a half kick.
+    half_kick: f64,
+    /// h·P0 [Pa·s].
+    substep_charge: f64,
+    /// φ1(−(h/2)/m·b), the kick weight while the rod slides fast (see [`Friction::saturated`]).
+    sliding_weight: f64,
 }
 
 /// The simulated circuit.
@@ -327,6 +437,33 @@ struct Forces {
     in_contact: bool,
 }
 
+/// The friction law at one velocity (see [`Plant::friction`]).
+struct Friction {
+    /// F_fric [N].
+    force: f64,
+    /// ∂F_fric/∂v [N·s/m] (negative on the falling Stribeck branch).
+    slope: f64,
+    /// (h/2)/m·∂F/∂v of friction and viscous damping, the exponent of the half kick [-].
+    kick_exponent: f64,
+    /// ≈ 128/ln2 times `kick_exponent`, the rounding target of its exponential (see
+    /// [`exp_parts`]); unused when `saturated`.
+    kick_exponent_target: f64,
+    /// Sliding fast: F_c·sign(v) without slope, so the kick exponent is −(h/2)/m·b.
+    saturated: bool,
+}
+
+/// One half kick and the friction it saw.
+struct Kick {
+    /// Velocity increment [m/s].
+    dv: f64,
+    /// Friction force at the start of the kick [N].
+    friction: f64,
+    /// ∂F_fric/∂v where positive (the part the implicit step uses), else 0 [N·s/m].
+    friction_slope: f64,
+    /// The rod touched an end stop.
+    in_contact: bool,
+}
+
 /// The dissipation of one substep that the energy account needs from the mechanics.
 #[derive(Clone, Copy, Debug)]
 struct Dissipation {
@@ -336,6 +473,10 @@ struct Dissipation {
     stop_damping_w: f64,
     /// The rod touched an end stop.
     in_contact: bool,
+    /// Line volumes (V_a, V_b) at the mid-substep position [m³].
+    volumes: (f64, f64),
+    /// The rod was outside [0, L] at the start or the end of the substep (end-stop springs).
+    out_of_range: bool,
 }
 
 impl Plant {
@@ -463,14 +604,14 @@ impl Plant {
             self.relax = self.relaxation(h);
         }
         let s0 = self.state;
-        let mut summary = PeriodSummary {
-            pressure_a_range_pa: [s0.pressure_a_pa; 2],
-            pressure_b_range_pa: [s0.pressure_b_pa; 2],
-            ..PeriodSummary::default()
-        };
-        for _ in 0..substeps {
-            let old = self.state;
-            let (new, dissipation) = if rk4 {
+        let mut summary = PeriodSummary::starting_at(&s0);
+        // The state and the energy account live in locals for the period: the substep loop then
+        // keeps them in registers instead of storing them through `self` every substep.
+        let mut state = self.state;
+        let mut energy = self.energy;
+        if rk4 {
+            for _ in 0..substeps {
+                let old = state;
                 let new = self.rk4_step(&old, &target, h);
                 let f = self.forces(
                     new.position_m,
@@ -482,21 +623,56 @@ impl Plant {
                     friction_n: f.friction,
                     stop_damping_w: f.stop_damping_power,
                     in_contact: f.in_contact,
+                    volumes: self.derived.volumes(0.5 * (old.position_m + new.position_m)),
+                    out_of_range: !(self.derived.in_range(old.position_m) && self.derived.in_range(new.position_m)),
                 };
-                (new, dissipation)
+                summary
+                    .events
+                    .merge(self.book::<false>(&mut energy, &old, &new, h, dissipation));
+                summary.observe(&old, &new);
+                state = new;
+            }
+        } else {
+            if self.derived.default_features {
+                self.semi_implicit_period::<true>(&mut state, &mut energy, &mut summary, &target, h, substeps);
             } else {
-                self.semi_implicit_step(&old, &target, h)
-            };
-            summary.events.merge(self.book(&old, &new, h, dissipation));
-            summary.observe(&old, &new);
-            self.state = new;
+                self.semi_implicit_period::<false>(&mut state, &mut energy, &mut summary, &target, h, substeps);
+            }
         }
+        self.state = state;
+        self.energy = energy;
         let events = summary.events;
         self.time_s += dt_s;
         self.event_counts.end_stop += u32::from(events.end_stop);
         self.event_counts.relief += u32::from(events.relief);
         self.event_counts.cavitation += u32::from(events.cavitation);
         summary
+    }
+
+    /// `substeps` substeps of the default scheme, booking energy and summary. `DEFAULT`: the
+    /// parameters use only the default model features ([`Derived::default_features`]).
+    #[inline(never)]
+    fn semi_implicit_period<const DEFAULT: bool>(
+        &self,
+        state: &mut PlantState,
+        energy: &mut EnergyAccount,
+        summary: &mut PeriodSummary,
+        target: &Targets,
+        h: f64,
+        substeps: usize,
+    ) {
+        let mut s = *state;
+        let mut e = *energy;
+        let mut sm = *summary;
+        for _ in 0..substeps {
+            let (new, dissipation) = self.semi_implicit_step::<DEFAULT>(&s, target, h);
+            sm.events.merge(self.book::<DEFAULT>(&mut e, &s, &new, h, dissipation));
+            sm.observe(&s, &new);
+            s = new;
+        }
+        *state = s;
+        *energy = e;
+        *summary = sm;
     }
 
     fn relaxation(&self, h: f64) -> Relaxation {
@@ -511,6 +687,10 @@ impl Plant {
             pump_half: half(self.params.pump.time_constant_s),
             shuttle_half: half(self.params.valves.shuttle_time_constant_s),
             flow_control_half: half(self.params.valves.flow_control_time_constant_s),
+            half_substep_s: 0.5 * h,
+            half_kick: 0.5 * h * self.derived.inv_mass,
+            substep_charge: h * self.derived.charge,
+            sliding_weight: phi1(-(0.5 * h * self.derived.inv_mass * self.params.friction.viscous_friction_n_s_per_m)),
         }
     }
 
@@ -535,21 +715,46 @@ impl Plant {
         }
     }
 
+    /// The shuttle valve has spool dynamics (known when `DEFAULT`).
+    #[inline(always)]
+    fn spool_model<const DEFAULT: bool>(&self) -> bool {
+        DEFAULT || self.params.valves.shuttle_model == ShuttleModel::Spool
+    }
+
+    /// The pump flow has a ripple (known not when `DEFAULT`).
+    #[inline(always)]
+    fn flow_ripple<const DEFAULT: bool>(&self) -> bool {
+        !DEFAULT && self.params.pump.flow_ripple_fraction != 0.0
+    }
+
+    /// h·β(p) for the substep h [Pa·s].
+    #[inline(always)]
+    fn substep_bulk_modulus<const DEFAULT: bool>(&self, h: f64, p: f64) -> f64 {
+        if DEFAULT || self.derived.constant_bulk_modulus {
+            h * self.params.fluid.bulk_modulus_pa
+        } else {
+            h * self.bulk_modulus_pa(p)
+        }
+    }
+
     /// Spool position the pressure difference drives the shuttle towards (spool model), or the
     /// switch position itself (ideal model).
     fn spool_target(&self, s: &PlantState) -> f64 {
+        self.spool_target_in::<false>(s)
+    }
+
+    /// [`Plant::spool_target`], the spool model known when `DEFAULT`.
+    #[inline(always)]
+    fn spool_target_in<const DEFAULT: bool>(&self, s: &PlantState) -> f64 {
         let dp = s.pressure_a_pa - s.pressure_b_pa;
-        match self.params.valves.shuttle_model {
-            ShuttleModel::Spool => (dp / self.params.valves.shuttle_full_shift_pressure_pa).clamp(-1.0, 1.0),
-            ShuttleModel::Ideal => {
-                if dp > 0.0 {
-                    1.0
-                } else if dp < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                }
-            }
+        if self.spool_model::<DEFAULT>() {
+            clamp(dp * self.derived.inv_shuttle_shift_pressure, -1.0, 1.0)
+        } else if dp > 0.0 {
+            1.0
+        } else if dp < 0.0 {
+            -1.0
+        } else {
+            0.0
         }
     }
 
@@ -557,30 +762,35 @@ impl Plant {
     ///
     /// Spool: opening_b = max(0, (s − s0)/(1 − s0)), opening_a = max(0, (−s − s0)/(1 − s0)).
     /// Ideal (Eq. 4.5): the lower line fully open, i.e. the spool model with s = ±1, s0 = 0.
+    #[inline(always)]
     fn shuttle_conductances(&self, spool: f64) -> [f64; 2] {
-        let v = &self.params.valves;
-        let g_on = 1.0 / v.shuttle_on_resistance_pa_s_per_m3;
-        let s0 = match v.shuttle_model {
-            ShuttleModel::Spool => v.shuttle_overlap,
-            ShuttleModel::Ideal => 0.0,
-        };
-        let opening = |s: f64| ((s - s0) / (1.0 - s0)).clamp(0.0, 1.0);
-        [g_on * opening(-spool), g_on * opening(spool)]
+        let d = &self.derived;
+        let opening = |s: f64| clamp((s - d.shuttle_overlap) * d.inv_shuttle_span, 0.0, 1.0);
+        [
+            d.shuttle_on_conductance * opening(-spool),
+            d.shuttle_on_conductance * opening(spool),
+        ]
     }
 
     /// Geometric pump flow B → A [m³/s] at displacement `delta` and shaft angle `angle`.
-    fn pump_flow(&self, delta: f64, angle: f64) -> f64 {
-        let q = self.derived.flow_per_rev * delta * self.shaft_speed_rpm / 60.0;
-        let r = self.params.pump.flow_ripple_fraction;
-        if r == 0.0 {
-            q
+    #[inline(always)]
+    fn pump_flow<const DEFAULT: bool>(&self, delta: f64, angle: f64) -> f64 {
+        let q = self.derived.flow_per_rev * self.shaft_speed_rpm / 60.0 * delta;
+        if self.flow_ripple::<DEFAULT>() {
+            q * (1.0 + self.params.pump.flow_ripple_fraction * (self.params.pump.piston_count * angle).sin())
         } else {
-            q * (1.0 + r * (self.params.pump.piston_count * angle).sin())
+            q
         }
     }
 
     /// All flows at state `s` (DESIGN §2.2).
     pub fn flows(&self, s: &PlantState) -> Flows {
+        self.flows_in::<false>(s)
+    }
+
+    /// [`Plant::flows`], the model features known when `DEFAULT`.
+    #[inline(always)]
+    fn flows_in<const DEFAULT: bool>(&self, s: &PlantState) -> Flows {
         let d = &self.derived;
         let v = &self.params.valves;
         let p = [s.pressure_a_pa, s.pressure_b_pa];
@@ -589,41 +799,113 @@ impl Plant {
         let c_ext = self.params.lines.external_leakage_m3_per_s_pa;
         let per_line = |f: &dyn Fn(usize) -> f64| [f(0), f(1)];
         Flows {
-            pump_geometric: self.pump_flow(s.displacement_fraction, s.shaft_angle_rad),
+            pump_geometric: self.pump_flow::<DEFAULT>(s.displacement_fraction, s.shaft_angle_rad),
             cross_port_leakage: self.params.pump.cross_port_leakage_m3_per_s_pa * (p[0] - p[1]),
-            check: per_line(&|k| v.check_valve_conductance_m3_per_s_pa * (d.check_open_below - p[k]).max(0.0)),
+            check: per_line(&|k| v.check_valve_conductance_m3_per_s_pa * at_least(d.check_open_below - p[k], 0.0)),
             shuttle: per_line(&|k| shuttle_g[k] * (p[k] - d.charge)),
             flow_control: per_line(&|k| v.flow_control_conductance_m3_per_s_pa * opening[k] * (p[k] - d.charge)),
-            relief: per_line(&|k| v.relief_conductance_m3_per_s_pa * (p[k] - v.relief_pressure_pa).max(0.0)),
+            relief: per_line(&|k| v.relief_conductance_m3_per_s_pa * at_least(p[k] - v.relief_pressure_pa, 0.0)),
             external_leakage: per_line(&|k| c_ext * p[k]),
         }
     }
 
+    /// The friction law at velocity `v` (DESIGN §2.2):
+    /// F_fric = (F_c + (F_s − F_c)·e^(−(v/v_str)²))·tanh(v/v_eps), its slope ∂F_fric/∂v, and the
+    /// exponent `kick`·∂F/∂v of a half kick with the factor `kick` = (h/2)/m (0 if unused).
+    ///
+    /// The exponentials are those of [`exp_parts`] (error bounds there): tanh within 5 ulp, and
+    /// 1 − tanh² evaluated as 4E/(1 + E)² with E = e^(−2|v|/v_eps), within 6 ulp. The kick
+    /// exponent −kick·(b + slope) is summed so that the last-known factor enters last: it ends the
+    /// longest dependency chain of the substep.
+    #[inline(always)]
+    fn friction(&self, v: f64, kick: f64) -> Friction {
+        let d = &self.derived;
+        let levels = &d.friction[usize::from(v < 0.0)];
+        let b = self.params.friction.viscous_friction_n_s_per_m;
+        let ratio = v * d.inv_stribeck_velocity;
+        let u = v * d.inv_regularization_velocity;
+        // Past these bounds the terms are below 1e-21 of their scale (e^(−50), 1 − tanh(20)
+        // rounds to 1): skip the exponentials while the rod slides.
+        let stribeck_active = ratio * ratio < 50.0;
+        let sign_regularized = u.abs() < 20.0;
+        let sign_saturated = !sign_regularized;
+        if !stribeck_active && sign_saturated {
+            // F_c·sign(v), no slope: the general expressions below reduce to these exactly.
+            return Friction {
+                force: levels.coulomb * 1.0f64.copysign(u),
+                slope: 0.0,
+                kick_exponent: -(kick * b),
+                kick_exponent_target: 0.0,
+                saturated: true,
+            };
+        }
+        // e^(−(v/v_str)²) = S·(1 + m); products with it are distributed over the two parts, so
+        // that only one multiply-add follows m (the rounding target is formed from v² directly).
+        let (scale, m) = if stribeck_active {
+            exp_parts(-ratio * ratio, (v * v) * d.stribeck_exp_target)
+        } else {
+            (0.0, 0.0)
+        };
+        let drop = levels.stribeck_drop * scale;
+        let level = (levels.coulomb + drop) + drop * m;
+        // The falling Stribeck branch: 2(F_s − F_c)/v_str·(v/v_str)·e^(−(v/v_str)²).
+        let slope_part = levels.stribeck_slope * ratio * scale;
+        let stribeck_slope = slope_part + slope_part * m;
+        if sign_saturated {
+            // ±1 (a NaN velocity makes every result NaN through the viscous term anyway).
+            let sign = 1.0f64.copysign(u);
+            let kick_part = kick * levels.stribeck_slope * ratio * sign * scale;
+            let kick_exponent = (-(kick * b) + kick_part) + kick_part * m;
+            Friction {
+                force: level * sign,
+                slope: -(stribeck_slope * sign),
+                kick_exponent,
+                kick_exponent_target: kick_exponent * EXP_INV_STEP,
+                saturated: false,
+            }
+        } else {
+            // The regularized sign: with E = e^(−2|u|) and R = 1/(1 + E), tanh(u) = ±(1 − E)·R and
+            // 1 − tanh² = 4E·R², the latter free of the cancellation of 1 − tanh² near |u| = 20.
+            let (scale, m) = exp_parts(-2.0 * u.abs(), v.abs() * d.sign_exp_target);
+            let rest = scale * m;
+            let e = scale + rest;
+            let one_minus_e = (1.0 - scale) - rest;
+            let reciprocal = 1.0 / ((scale + 1.0) + rest);
+            let sign = (one_minus_e * reciprocal).copysign(u);
+            let e4 = 4.0 * e;
+            let level_slope = level * d.inv_regularization_velocity;
+            let reciprocal2 = reciprocal * reciprocal;
+            // −kick·(b + level_slope·4E·R² − stribeck_slope·sign), grouped by powers of R so
+            // that R enters last; the rounding target of its exponential is formed alongside.
+            let linear = kick * stribeck_slope * one_minus_e.copysign(u);
+            let quadratic = kick * level_slope * e4;
+            let kick_exponent = (-(kick * b) + linear * reciprocal) - quadratic * reciprocal2;
+            let kick_exponent_target = (-(kick * b) * EXP_INV_STEP + (linear * EXP_INV_STEP) * reciprocal)
+                - (quadratic * EXP_INV_STEP) * reciprocal2;
+            Friction {
+                force: level * sign,
+                slope: level_slope * (e4 * reciprocal2) - stribeck_slope * sign,
+                kick_exponent,
+                kick_exponent_target,
+                saturated: false,
+            }
+        }
+    }
+
     /// Forces on the rod at (x, v) with line pressures `pa`, `pb`.
+    #[inline(always)]
     fn forces(&self, x: f64, v: f64, pa: f64, pb: f64) -> Forces {
         let d = &self.derived;
-        let f = &self.params.friction;
         let c = &self.params.cylinder;
-        let scale = if v < 0.0 { f.retraction_scale } else { 1.0 };
-        let (fs, fc) = (f.static_friction_n * scale, f.coulomb_friction_n * scale);
-        let ratio = v / f.stribeck_velocity_m_per_s;
-        // Past these bounds the terms are below 1e-21 of their scale (e^(−50), 1 − tanh(20)
-        // rounds to 1): skip the transcendental calls while the rod slides.
-        let stribeck = if ratio * ratio < 50.0 {
-            (-ratio * ratio).exp()
-        } else {
-            0.0
-        };
-        let level = fc + (fs - fc) * stribeck;
-        let u = v / f.regularization_velocity_m_per_s;
-        let sign = if u.abs() < 20.0 { u.tanh() } else { u.signum() };
-        let friction = level * sign;
-        let friction_slope = level * (1.0 - sign * sign) / f.regularization_velocity_m_per_s
-            - (fs - fc) * stribeck * 2.0 * ratio / f.stribeck_velocity_m_per_s * sign;
-        let b = f.viscous_friction_n_s_per_m;
+        let Friction {
+            force: friction,
+            slope: friction_slope,
+            ..
+        } = self.friction(v, 0.0);
+        let b = self.params.friction.viscous_friction_n_s_per_m;
         let (mut stop, mut slope_x, mut stop_damping_power, mut in_contact) = (0.0, 0.0, 0.0, false);
         let mut slope_v_full = -(b + friction_slope);
-        let friction_slope = friction_slope.max(0.0);
+        let friction_slope = at_least(friction_slope, 0.0);
         let mut slope_v = -(b + friction_slope);
         let penetration = if x < 0.0 {
             -x
@@ -656,55 +938,100 @@ impl Plant {
         }
     }
 
+    /// Half a velocity kick of the default scheme from velocity `v0` at position `x` with the line
+    /// pressures `pa`, `pb`: exponential Euler Δv = (h/2)·F/m·φ1((h/2)·∂F/∂v/m) out of end-stop
+    /// contact, the linearly implicit step with the stop spring in contact.
+    #[inline(always)]
+    fn half_kick(&self, x: f64, v0: f64, pa: f64, pb: f64) -> Kick {
+        let d = &self.derived;
+        let dt = self.relax.half_substep_s;
+        if x < 0.0 || x > d.stroke {
+            let f = self.forces(x, v0, pa, pb);
+            let dv = if f.in_contact {
+                dt * (f.net + dt * f.slope_x * v0) / (d.mass - dt * f.slope_v - dt * dt * f.slope_x)
+            } else {
+                f.net * self.relax.half_kick * phi1(f.slope_v_full * self.relax.half_kick)
+            };
+            return Kick {
+                dv,
+                friction: f.friction,
+                friction_slope: f.friction_slope,
+                in_contact: f.in_contact,
+            };
+        }
+        let kick = self.relax.half_kick;
+        let fr = self.friction(v0, kick);
+        let b = self.params.friction.viscous_friction_n_s_per_m;
+        let applied = d.a1 * pa - d.a2 * pb - (d.weight + self.external_force_n);
+        let impulse = ((applied - b * v0) - fr.force) * kick;
+        let z = fr.kick_exponent;
+        let dv = if fr.saturated {
+            impulse * self.relax.sliding_weight
+        } else if z.abs() < 0.05 {
+            impulse * phi1_series(z)
+        } else if z.abs() < EXP_ARGUMENT_LIMIT {
+            // (e^z − 1)·(impulse/z) = (S − 1)·w + (S·w)·m with e^z = S·(1 + m) and w = impulse/z:
+            // the division runs alongside the exponential, and one multiply-add follows m.
+            let (scale, m) = exp_parts(z, fr.kick_exponent_target);
+            let w = impulse * (1.0 / z);
+            (scale - 1.0) * w + (scale * w) * m
+        } else {
+            impulse * (z.exp_m1() / z)
+        };
+        Kick {
+            dv,
+            friction: fr.force,
+            friction_slope: at_least(fr.slope, 0.0),
+            in_contact: false,
+        }
+    }
+
     /// One substep of the default scheme (see the module docs).
-    fn semi_implicit_step(&self, s: &PlantState, target: &Targets, h: f64) -> (PlantState, Dissipation) {
+    #[inline(always)]
+    fn semi_implicit_step<const DEFAULT: bool>(
+        &self,
+        s: &PlantState,
+        target: &Targets,
+        h: f64,
+    ) -> (PlantState, Dissipation) {
         let d = &self.derived;
         let v = &self.params.valves;
+        let r = &self.relax;
         let mut n = *s;
-        let (hp, hv, hs) = (
-            self.relax.pump_half,
-            self.relax.flow_control_half,
-            self.relax.shuttle_half,
-        );
+        let (hp, hv, hs) = (r.pump_half, r.flow_control_half, r.shuttle_half);
         let delta_mid = s.displacement_fraction + (target.displacement - s.displacement_fraction) * hp;
         let wa_mid = s.valve_opening_a + (target.valve[0] - s.valve_opening_a) * hv;
         let wb_mid = s.valve_opening_b + (target.valve[1] - s.valve_opening_b) * hv;
-        n.displacement_fraction += (target.displacement - s.displacement_fraction) * self.relax.pump;
-        n.valve_opening_a += (target.valve[0] - s.valve_opening_a) * self.relax.flow_control;
-        n.valve_opening_b += (target.valve[1] - s.valve_opening_b) * self.relax.flow_control;
-        let spool_target = self.spool_target(s);
-        let spool_mid = match v.shuttle_model {
-            ShuttleModel::Spool => s.shuttle_spool + (spool_target - s.shuttle_spool) * hs,
-            ShuttleModel::Ideal => spool_target,
+        n.displacement_fraction += (target.displacement - s.displacement_fraction) * r.pump;
+        n.valve_opening_a += (target.valve[0] - s.valve_opening_a) * r.flow_control;
+        n.valve_opening_b += (target.valve[1] - s.valve_opening_b) * r.flow_control;
+        let spool_target = self.spool_target_in::<DEFAULT>(s);
+        let (spool_mid, spool_new) = if self.spool_model::<DEFAULT>() {
+            (
+                s.shuttle_spool + (spool_target - s.shuttle_spool) * hs,
+                s.shuttle_spool + (spool_target - s.shuttle_spool) * r.shuttle,
+            )
+        } else {
+            (spool_target, spool_target)
         };
-        n.shuttle_spool = match v.shuttle_model {
-            ShuttleModel::Spool => s.shuttle_spool + (spool_target - s.shuttle_spool) * self.relax.shuttle,
-            ShuttleModel::Ideal => spool_target,
-        };
-        let kick = |f: &Forces, v0: f64, dt: f64| {
-            if f.in_contact {
-                dt * (f.net + dt * f.slope_x * v0) / (d.mass - dt * f.slope_v - dt * dt * f.slope_x)
-            } else {
-                dt * f.net / d.mass * phi1(dt * f.slope_v_full / d.mass)
-            }
-        };
-        let f0 = self.forces(s.position_m, s.velocity_m_per_s, s.pressure_a_pa, s.pressure_b_pa);
-        let dv1 = kick(&f0, s.velocity_m_per_s, 0.5 * h);
-        let v_half = s.velocity_m_per_s + dv1;
+        n.shuttle_spool = spool_new;
+        let k0 = self.half_kick(s.position_m, s.velocity_m_per_s, s.pressure_a_pa, s.pressure_b_pa);
+        let v_half = s.velocity_m_per_s + k0.dv;
         n.position_m = s.position_m + h * v_half;
-        let (va, vb) = d.volumes(s.position_m + 0.5 * h * v_half);
+        let (va, vb) = d.volumes(s.position_m + r.half_substep_s * v_half);
         let mut angle_mid = s.shaft_angle_rad;
-        if self.params.pump.flow_ripple_fraction != 0.0 {
+        if self.flow_ripple::<DEFAULT>() {
             let turn = h * self.shaft_speed_rpm * std::f64::consts::TAU / 60.0;
             angle_mid += 0.5 * turn;
             n.shaft_angle_rad = (s.shaft_angle_rad + turn).rem_euclid(std::f64::consts::TAU);
         }
-        let q_pump = self.pump_flow(delta_mid, angle_mid)
+        let q_pump = self.pump_flow::<DEFAULT>(delta_mid, angle_mid)
             - self.params.pump.cross_port_leakage_m3_per_s_pa * (s.pressure_a_pa - s.pressure_b_pa);
         let shuttle_g = self.shuttle_conductances(spool_mid);
         let g_fcv = v.flow_control_conductance_m3_per_s_pa;
         let node = |p: f64, volume: f64, q_explicit: f64, g_linear: f64| NodeStep {
-            kh: h * self.bulk_modulus_pa(p) / volume,
+            h_bulk: self.substep_bulk_modulus::<DEFAULT>(h, p),
+            volume,
             p,
             q_explicit,
             g_linear,
@@ -721,40 +1048,48 @@ impl Plant {
             -q_pump + d.a2 * v_half,
             shuttle_g[1] + g_fcv * wb_mid,
         ));
-        let f1 = self.forces(n.position_m, v_half, n.pressure_a_pa, n.pressure_b_pa);
-        let dv2 = kick(&f1, v_half, 0.5 * h);
-        n.velocity_m_per_s = v_half + dv2;
+        let k1 = self.half_kick(n.position_m, v_half, n.pressure_a_pa, n.pressure_b_pa);
+        n.velocity_m_per_s = v_half + k1.dv;
         let dissipation = Dissipation {
-            friction_n: 0.5 * (f0.friction + f0.friction_slope * dv1 + f1.friction + f1.friction_slope * dv2),
-            stop_damping_w: if f1.in_contact {
+            friction_n: 0.5 * (k0.friction + k0.friction_slope * k0.dv + k1.friction + k1.friction_slope * k1.dv),
+            stop_damping_w: if k1.in_contact {
                 self.params.cylinder.end_stop_damping_n_s_per_m * n.velocity_m_per_s * n.velocity_m_per_s
             } else {
                 0.0
             },
-            in_contact: f0.in_contact || f1.in_contact,
+            in_contact: k0.in_contact || k1.in_contact,
+            volumes: (va, vb),
+            // The kicks take the contact branch exactly when the rod is outside [0, L].
+            out_of_range: k0.in_contact || k1.in_contact,
         };
-        n.filtered_pressure_a_pa += (n.pressure_a_pa - s.filtered_pressure_a_pa) * self.relax.sensor_filter;
-        n.filtered_pressure_b_pa += (n.pressure_b_pa - s.filtered_pressure_b_pa) * self.relax.sensor_filter;
+        n.filtered_pressure_a_pa += (n.pressure_a_pa - s.filtered_pressure_a_pa) * r.sensor_filter;
+        n.filtered_pressure_b_pa += (n.pressure_b_pa - s.filtered_pressure_b_pa) * r.sensor_filter;
         (n, dissipation)
     }
 
-    /// Solves `p' − p = kh·(q + g_lin·(P0 − p') − C_ext·p' + Q_cv(p') − Q_rv(p'))` exactly: the
-    /// right side is monotone and piecewise linear in p', so the root lies in the region where
-    /// the linear candidate without check and relief valve falls.
+    /// Solves `p' − p = kh·(q + g_lin·(P0 − p') − C_ext·p' + Q_cv(p') − Q_rv(p'))` with kh = h·β/V
+    /// exactly: the right side is monotone and piecewise linear in p', so the root lies in the
+    /// region where the linear candidate without check and relief valve falls.
+    ///
+    /// Both sides are multiplied by V (no division by the volume), and the region is chosen by
+    /// comparing the candidate's numerator with the bound times its denominator (> 0), so that
+    /// only the final solution is divided out. At a region boundary both formulas give the bound.
+    #[inline(always)]
     fn solve_node(&self, n: NodeStep) -> f64 {
         let d = &self.derived;
         let v = &self.params.valves;
-        let numerator = n.p + n.kh * (n.q_explicit + n.g_linear * d.charge);
-        let denominator = 1.0 + n.kh * (n.g_linear + self.params.lines.external_leakage_m3_per_s_pa);
-        let mut p = numerator / denominator;
-        if p < d.check_open_below {
-            let g = n.kh * v.check_valve_conductance_m3_per_s_pa;
-            p = (numerator + g * d.check_open_below) / (denominator + g);
-        } else if p > v.relief_pressure_pa {
-            let g = n.kh * v.relief_conductance_m3_per_s_pa;
-            p = (numerator + g * v.relief_pressure_pa) / (denominator + g);
-        }
-        p.max(self.params.fluid.cavitation_pressure_pa)
+        let numerator = n.p * n.volume + n.h_bulk * (n.q_explicit + n.g_linear * d.charge);
+        let denominator = n.volume + n.h_bulk * (n.g_linear + self.params.lines.external_leakage_m3_per_s_pa);
+        let (numerator, denominator) = if numerator < d.check_open_below * denominator {
+            let g = n.h_bulk * v.check_valve_conductance_m3_per_s_pa;
+            (numerator + g * d.check_open_below, denominator + g)
+        } else if numerator > v.relief_pressure_pa * denominator {
+            let g = n.h_bulk * v.relief_conductance_m3_per_s_pa;
+            (numerator + g * v.relief_pressure_pa, denominator + g)
+        } else {
+            (numerator, denominator)
+        };
+        at_least(numerator / denominator, self.params.fluid.cavitation_pressure_pa)
     }
 
     /// Time derivative of the continuous states (for the RK4 reference).
@@ -820,59 +1155,127 @@ impl Plant {
         n
     }
 
-    /// Books the energy of the substep `old → new` and reports its events.
-    fn book(&mut self, old: &PlantState, new: &PlantState, h: f64, dissipation: Dissipation) -> StepEvents {
-        let d = self.derived;
-        let q = self.flows(new);
+    /// Books the energy of the substep `old → new` into `e` and reports its events.
+    #[inline(always)]
+    fn book<const DEFAULT: bool>(
+        &self,
+        e: &mut EnergyAccount,
+        old: &PlantState,
+        new: &PlantState,
+        h: f64,
+        dissipation: Dissipation,
+    ) -> StepEvents {
+        let d = &self.derived;
+        let valves = &self.params.valves;
+        // The flows of `flows_in` at `new`, each by the same expression; the check and relief
+        // valve are closed most of the time, so their flows (and the terms they enter) are
+        // formed only when open. Skipping a zero term changes no sum (the sums are never −0).
         let p = [new.pressure_a_pa, new.pressure_b_pa];
         let v = new.velocity_m_per_s;
-        let mut e = self.energy;
-        let pump_power = (p[0] - p[1]) * q.pump_geometric;
-        e.pump_delivered_j += h * pump_power.max(0.0);
-        e.pump_regenerated_j += h * (-pump_power).max(0.0);
-        #[allow(clippy::needless_range_loop)] // k indexes four per-line arrays at once
-        for k in 0..2 {
-            e.charge_supplied_j += h * d.charge * q.check[k];
-            e.charge_returned_j += h * d.charge * (q.shuttle[k] + q.flow_control[k] + q.relief[k]);
-            e.check_valve_loss_j += h * (d.charge - p[k]) * q.check[k];
-            e.shuttle_valve_loss_j += h * (p[k] - d.charge) * q.shuttle[k];
-            e.flow_control_loss_j += h * (p[k] - d.charge) * q.flow_control[k];
-            e.relief_loss_j += h * (p[k] - d.charge) * q.relief[k];
-            e.leakage_loss_j += h * p[k] * q.external_leakage[k];
+        let above_charge = [p[0] - d.charge, p[1] - d.charge];
+        let shuttle_g = self.shuttle_conductances(new.shuttle_spool);
+        let shuttle = [shuttle_g[0] * above_charge[0], shuttle_g[1] * above_charge[1]];
+        let pump_power = (p[0] - p[1]) * self.pump_flow::<DEFAULT>(new.displacement_fraction, new.shaft_angle_rad);
+        if pump_power > 0.0 {
+            e.pump_delivered_j += h * pump_power;
+        } else if pump_power < 0.0 {
+            e.pump_regenerated_j += h * -pump_power;
         }
-        e.leakage_loss_j += h * (p[0] - p[1]) * q.cross_port_leakage;
+        let h_charge = self.relax.substep_charge;
+        if p[0] < d.check_open_below || p[1] < d.check_open_below {
+            let check =
+                |k: usize| valves.check_valve_conductance_m3_per_s_pa * at_least(d.check_open_below - p[k], 0.0);
+            let check = [check(0), check(1)];
+            e.charge_supplied_j += h_charge * (check[0] + check[1]);
+            e.check_valve_loss_j += h * (-above_charge[0] * check[0] - above_charge[1] * check[1]);
+        }
+        let mut returned = shuttle[0] + shuttle[1];
+        if new.valve_opening_a != 0.0 || new.valve_opening_b != 0.0 {
+            let g_fcv = valves.flow_control_conductance_m3_per_s_pa;
+            let flow_control = [
+                g_fcv * new.valve_opening_a * above_charge[0],
+                g_fcv * new.valve_opening_b * above_charge[1],
+            ];
+            returned += flow_control[0] + flow_control[1];
+            e.flow_control_loss_j += h * (above_charge[0] * flow_control[0] + above_charge[1] * flow_control[1]);
+        }
+        let relief_open = p[0] > valves.relief_pressure_pa || p[1] > valves.relief_pressure_pa;
+        if relief_open {
+            let relief =
+                |k: usize| valves.relief_conductance_m3_per_s_pa * at_least(p[k] - valves.relief_pressure_pa, 0.0);
+            let relief = [relief(0), relief(1)];
+            returned += relief[0] + relief[1];
+            e.relief_loss_j += h * (above_charge[0] * relief[0] + above_charge[1] * relief[1]);
+        }
+        e.charge_returned_j += h_charge * returned;
+        e.shuttle_valve_loss_j += h * (above_charge[0] * shuttle[0] + above_charge[1] * shuttle[1]);
+        let c_ext = self.params.lines.external_leakage_m3_per_s_pa;
+        let cross_port = self.params.pump.cross_port_leakage_m3_per_s_pa * (p[0] - p[1]);
+        e.leakage_loss_j += h * ((p[0] * (c_ext * p[0]) + p[1] * (c_ext * p[1])) + (p[0] - p[1]) * cross_port);
         e.friction_loss_j += h * (dissipation.friction_n + self.params.friction.viscous_friction_n_s_per_m * v) * v;
-        e.end_stop_loss_j += h * dissipation.stop_damping_w;
-        e.external_work_j += h * self.external_force_n * v;
+        if dissipation.stop_damping_w != 0.0 {
+            e.end_stop_loss_j += h * dissipation.stop_damping_w;
+        }
+        if self.external_force_n != 0.0 {
+            e.external_work_j += h * self.external_force_n * v;
+        }
         e.kinetic_change_j += 0.5 * d.mass * (v * v - old.velocity_m_per_s * old.velocity_m_per_s);
         e.potential_change_j += d.weight * (new.position_m - old.position_m);
-        let (va, vb) = d.volumes(0.5 * (old.position_m + new.position_m));
-        for (volume, p_old, p_new) in [(va, old.pressure_a_pa, p[0]), (vb, old.pressure_b_pa, p[1])] {
+        let (va, vb) = dissipation.volumes;
+        let compression = |volume: f64, p_old: f64, p_new: f64| {
             let p_mid = 0.5 * (p_old + p_new);
-            e.compression_j += volume / self.bulk_modulus_pa(p_mid) * p_mid * (p_new - p_old);
-        }
-        let spring = |x: f64| {
-            let c = &self.params.cylinder;
-            let pen = if x < 0.0 { -x } else { (x - c.stroke_m).max(0.0) };
-            0.5 * c.end_stop_stiffness_n_per_m * pen * pen
+            let compliance = if DEFAULT || d.constant_bulk_modulus {
+                volume * d.inv_bulk_modulus
+            } else {
+                volume / self.bulk_modulus_pa(p_mid)
+            };
+            compliance * p_mid * (p_new - p_old)
         };
-        e.end_stop_spring_change_j += spring(new.position_m) - spring(old.position_m);
-        self.energy = e;
-        let relief = self.params.valves.relief_pressure_pa;
+        e.compression_j += compression(va, old.pressure_a_pa, p[0]) + compression(vb, old.pressure_b_pa, p[1]);
+        if dissipation.out_of_range {
+            let spring = |x: f64| {
+                let c = &self.params.cylinder;
+                let pen = if x < 0.0 { -x } else { at_least(x - c.stroke_m, 0.0) };
+                0.5 * c.end_stop_stiffness_n_per_m * pen * pen
+            };
+            e.end_stop_spring_change_j += spring(new.position_m) - spring(old.position_m);
+        }
         let floor = self.params.fluid.cavitation_pressure_pa;
         StepEvents {
             end_stop: dissipation.in_contact,
-            relief: p.iter().any(|&pk| pk > relief),
-            cavitation: p.iter().any(|&pk| pk <= floor),
+            relief: relief_open,
+            cavitation: p[0] <= floor || p[1] <= floor,
         }
     }
 }
 
 impl PeriodSummary {
+    /// The summary before the first substep from the state `s0`. A NaN pressure (only possible in
+    /// a state set from outside) starts an empty range, as [`f64::min`] and [`f64::max`] would
+    /// skip it.
+    fn starting_at(s0: &PlantState) -> Self {
+        let range = |p: f64| {
+            if p.is_nan() {
+                [f64::INFINITY, f64::NEG_INFINITY]
+            } else {
+                [p; 2]
+            }
+        };
+        Self {
+            pressure_a_range_pa: range(s0.pressure_a_pa),
+            pressure_b_range_pa: range(s0.pressure_b_pa),
+            ..Self::default()
+        }
+    }
+
+    /// Widens the pressure ranges to `new` and counts a sign change of p_a − p_b. The integrators
+    /// floor every new pressure at the cavitation pressure, so it is never NaN and plain
+    /// comparisons give what [`f64::min`] and [`f64::max`] would.
+    #[inline(always)]
     fn observe(&mut self, old: &PlantState, new: &PlantState) {
         let widen = |range: &mut [f64; 2], p: f64| {
-            range[0] = range[0].min(p);
-            range[1] = range[1].max(p);
+            range[0] = if p < range[0] { p } else { range[0] };
+            range[1] = if p > range[1] { p } else { range[1] };
         };
         widen(&mut self.pressure_a_range_pa, new.pressure_a_pa);
         widen(&mut self.pressure_b_range_pa, new.pressure_b_pa);
@@ -891,8 +1294,10 @@ struct Targets {
 
 /// The data of one implicit pressure-node update.
 struct NodeStep {
-    /// h·β/V [Pa/m³].
-    kh: f64,
+    /// h·β [Pa·s].
+    h_bulk: f64,
+    /// Line volume V [m³].
+    volume: f64,
     /// Pressure at the start of the substep [Pa].
     p: f64,
     /// Explicit inflow (pump, cylinder, cross-port leakage) [m³/s].
@@ -902,13 +1307,23 @@ struct NodeStep {
 }
 
 /// φ1(z) = (e^z − 1)/z, the exponential-Euler weight (1 at z = 0).
+#[inline(always)]
 fn phi1(z: f64) -> f64 {
     if z.abs() < 0.05 {
-        // Taylor series to z⁵; the remainder z⁶/5040 is below 4e-12 here.
-        1.0 + z * (1.0 / 2.0 + z * (1.0 / 6.0 + z * (1.0 / 24.0 + z * (1.0 / 120.0 + z / 720.0))))
+        phi1_series(z)
+    } else if z.abs() < EXP_ARGUMENT_LIMIT {
+        exp_m1(z) / z
     } else {
         z.exp_m1() / z
     }
+}
+
+/// φ1 by its Taylor series to z⁵ for |z| < 0.05, where the remainder z⁶/5040 is below 4e-12;
+/// evaluated in Estrin's form (three dependent multiply-adds instead of five).
+#[inline(always)]
+fn phi1_series(z: f64) -> f64 {
+    let z2 = z * z;
+    (1.0 + z * (1.0 / 2.0)) + z2 * ((1.0 / 6.0 + z * (1.0 / 24.0)) + z2 * (1.0 / 120.0 + z * (1.0 / 720.0)))
 }
 
 /// s + f·ds, field by field.
@@ -925,5 +1340,173 @@ fn axpy(s: &PlantState, ds: &PlantState, f: f64) -> PlantState {
         shaft_angle_rad: s.shaft_angle_rad + f * ds.shaft_angle_rad,
         filtered_pressure_a_pa: s.filtered_pressure_a_pa + f * ds.filtered_pressure_a_pa,
         filtered_pressure_b_pa: s.filtered_pressure_b_pa + f * ds.filtered_pressure_b_pa,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exp::grid;
+
+    /// |a − b| in units of the spacing of doubles at |b| (ulp of b).
+    #[test]
+    fn phi1_series_is_phi1_to_its_truncation_error() {
+        for z in grid(-0.0499, 0.0499, 20_001) {
+            let reference = if z == 0.0 { 1.0 } else { z.exp_m1() / z };
+            assert!((phi1_series(z) - reference).abs() < 4e-12 * reference, "z = {z}");
+        }
+        assert_eq!(phi1_series(0.0), 1.0);
+    }
+
+    fn testbed(added_mass_kg: f64) -> PlantParams {
+        let mut p = crate::config::preset("testbed").unwrap();
+        p.load.added_mass_kg = added_mass_kg;
+        p.friction.retraction_scale = 0.8;
+        p
+    }
+
+    #[test]
+    fn friction_law_matches_its_textbook_form() {
+        let mut plant = Plant::new(testbed(20.4), 0.25);
+        plant.relax = plant.relaxation(5e-4);
+        let f = plant.params.friction;
+        let kick = plant.relax.half_kick;
+        let reference = |v: f64| {
+            let scale = if v < 0.0 { f.retraction_scale } else { 1.0 };
+            let (fs, fc) = (f.static_friction_n * scale, f.coulomb_friction_n * scale);
+            let ratio = v / f.stribeck_velocity_m_per_s;
+            let stribeck = (-ratio * ratio).exp();
+            let level = fc + (fs - fc) * stribeck;
+            let sign = (v / f.regularization_velocity_m_per_s).tanh();
+            // 1 − tanh² as sech², without the cancellation.
+            let sech2 = 1.0 / (v / f.regularization_velocity_m_per_s).cosh().powi(2);
+            let slope = level * sech2 / f.regularization_velocity_m_per_s
+                - (fs - fc) * stribeck * 2.0 * ratio / f.stribeck_velocity_m_per_s * sign;
+            (level * sign, slope, -kick * (f.viscous_friction_n_s_per_m + slope))
+        };
+        let mut v = 1e-9;
+        while v < 2.0 {
+            for v in [v, -v] {
+                let fr = plant.friction(v, kick);
+                let (force, slope, exponent) = reference(v);
+                // Each against the scale of its terms: the slope against F_s/v_eps, the exponent
+                // against kick·(b + F_s/v_eps) (sums of terms of both signs).
+                let slope_scale = f.static_friction_n / f.regularization_velocity_m_per_s;
+                assert!((fr.force - force).abs() <= 1e-14 * force.abs(), "force at v = {v}");
+                assert!((fr.slope - slope).abs() <= 1e-13 * slope_scale, "slope at v = {v}");
+                let exponent_scale = kick * (f.viscous_friction_n_s_per_m + slope_scale);
+                assert!(
+                    (fr.kick_exponent - exponent).abs() <= 1e-13 * exponent_scale,
+                    "exponent at v = {v}"
+                );
+            }
+            v *= 1.003;
+        }
+    }
+
+    /// The period loop with the default features compiled in gives bitwise what the general one
+    /// gives, and the booking of the default scheme is the same as through `flows`.
+    #[test]
+    fn specialized_period_equals_the_general_one() {
+        for added in [0.0, 20.4, 61.2] {
+            let mut plant = Plant::new(testbed(added), 0.1);
+            assert!(plant.derived.default_features);
+            plant.relax = plant.relaxation(5e-4);
+            let target = Targets {
+                displacement: 0.3,
+                valve: [0.2, 0.0],
+            };
+            let start = *plant.state();
+            let summary = PeriodSummary::starting_at(&start);
+            let mut runs = [(start, EnergyAccount::default(), summary); 2];
+            for _ in 0..200 {
+                let (s, e, sm) = &mut runs[0];
+                plant.semi_implicit_period::<true>(s, e, sm, &target, 5e-4, 40);
+                let (s, e, sm) = &mut runs[1];
+                plant.semi_implicit_period::<false>(s, e, sm, &target, 5e-4, 40);
+            }
+            assert_eq!(runs[0].0, runs[1].0);
+            assert_eq!(runs[0].1, runs[1].1);
+            assert_eq!(runs[0].2, runs[1].2);
+        }
+    }
+
+    /// The booking terms formed inline equal those formed from [`Plant::flows`].
+    #[test]
+    fn booking_equals_the_account_of_the_flows() {
+        let mut plant = Plant::new(testbed(20.4), 0.1);
+        plant.relax = plant.relaxation(5e-4);
+        let h = 5e-4;
+        let d = plant.derived;
+        let mut s = *plant.state();
+        let mut checked = 0;
+        for step in 0..6000 {
+            // Into the far end stop (relief), back with the valves open, on with them closed.
+            let target = Targets {
+                displacement: if step < 2500 { 1.0 } else { -1.0 },
+                valve: if (2500..4000).contains(&step) {
+                    [1.0, 0.4]
+                } else {
+                    [0.0; 2]
+                },
+            };
+            let (new, dissipation) = plant.semi_implicit_step::<true>(&s, &target, h);
+            let mut e = EnergyAccount::default();
+            plant.book::<true>(&mut e, &s, &new, h, dissipation);
+            let q = plant.flows(&new);
+            let p = [new.pressure_a_pa, new.pressure_b_pa];
+            let sum = |f: &dyn Fn(usize) -> f64| f(0) + f(1);
+            let returned = |k: usize| q.shuttle[k] + q.flow_control[k] + q.relief[k];
+            let returned_abs = |k: usize| q.shuttle[k].abs() + q.flow_control[k].abs() + q.relief[k].abs();
+            let leakage = sum(&|k| p[k] * q.external_leakage[k]) + (p[0] - p[1]) * q.cross_port_leakage;
+            let leakage_abs =
+                sum(&|k| (p[k] * q.external_leakage[k]).abs()) + ((p[0] - p[1]) * q.cross_port_leakage).abs();
+            // (booked, from the flows, scale of the summed terms)
+            let pump = (p[0] - p[1]) * q.pump_geometric;
+            let expected = [
+                (e.pump_delivered_j, h * pump.max(0.0), h * pump.abs()),
+                (e.pump_regenerated_j, h * (-pump).max(0.0), h * pump.abs()),
+                (
+                    e.charge_supplied_j,
+                    h * d.charge * sum(&|k| q.check[k]),
+                    h * d.charge * sum(&|k| q.check[k]),
+                ),
+                (
+                    e.charge_returned_j,
+                    h * d.charge * sum(&returned),
+                    h * d.charge * sum(&returned_abs),
+                ),
+                (
+                    e.check_valve_loss_j,
+                    h * sum(&|k| (d.charge - p[k]) * q.check[k]),
+                    h * sum(&|k| ((d.charge - p[k]) * q.check[k]).abs()),
+                ),
+                (
+                    e.shuttle_valve_loss_j,
+                    h * sum(&|k| (p[k] - d.charge) * q.shuttle[k]),
+                    h * sum(&|k| ((p[k] - d.charge) * q.shuttle[k]).abs()),
+                ),
+                (
+                    e.flow_control_loss_j,
+                    h * sum(&|k| (p[k] - d.charge) * q.flow_control[k]),
+                    h * sum(&|k| ((p[k] - d.charge) * q.flow_control[k]).abs()),
+                ),
+                (
+                    e.relief_loss_j,
+                    h * sum(&|k| (p[k] - d.charge) * q.relief[k]),
+                    h * sum(&|k| ((p[k] - d.charge) * q.relief[k]).abs()),
+                ),
+                (e.leakage_loss_j, h * leakage, h * leakage_abs),
+            ];
+            for (i, (got, want, scale)) in expected.iter().enumerate() {
+                assert!(
+                    (got - want).abs() <= 1e-14 * scale,
+                    "term {i} at step {step}: {got:e} vs {want:e}"
+                );
+            }
+            checked += usize::from(expected[7].1 > 0.0);
+            s = new;
+        }
+        assert!(checked > 0, "the relief valve never opened");
     }
 }

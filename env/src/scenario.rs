@@ -105,6 +105,21 @@ const SCENARIOS: &[(&str, &str, &str)] = &[
         "env/scenarios/motor-speed-step.toml",
         include_str!("../scenarios/motor-speed-step.toml"),
     ),
+    (
+        "step-143kg",
+        "env/scenarios/step-143kg.toml",
+        include_str!("../scenarios/step-143kg.toml"),
+    ),
+    (
+        "ch3-step",
+        "env/scenarios/ch3-step.toml",
+        include_str!("../scenarios/ch3-step.toml"),
+    ),
+    (
+        "ch3-step-half-bulk",
+        "env/scenarios/ch3-step-half-bulk.toml",
+        include_str!("../scenarios/ch3-step-half-bulk.toml"),
+    ),
 ];
 
 /// A distribution of one scalar in a scenario file.
@@ -434,7 +449,14 @@ const REFERENCE_KINDS: &[&str] = &["hold", "steps", "two-sine", "sweep"];
 impl Scenario {
     /// Names of the built-in scenarios.
     pub fn builtin_names() -> &'static [&'static str] {
-        &["extend-retract", "randomized", "motor-speed-step"]
+        &[
+            "extend-retract",
+            "randomized",
+            "motor-speed-step",
+            "step-143kg",
+            "ch3-step",
+            "ch3-step-half-bulk",
+        ]
     }
 
     /// A built-in scenario (`UnknownName` lists them).

@@ -628,8 +628,14 @@ fn builtin_scenarios_load_and_describe_themselves() {
         let s = Scenario::builtin(name).unwrap();
         assert_eq!(s.name, *name);
         assert!(!s.description.is_empty() && !s.thesis.is_empty());
-        assert_eq!(s.plant, PlantSource::Preset("testbed".to_owned()));
-        assert_eq!(s.control_rate_hz, 50.0, "§7.2");
+        // The Ch. 3 simulation ran the `ch3` preset at 100 Hz (§3.4); the rig 50 Hz (§7.2).
+        let (preset, rate) = if name.starts_with("ch3") {
+            ("ch3", 100.0)
+        } else {
+            ("testbed", 50.0)
+        };
+        assert_eq!(s.plant, PlantSource::Preset(preset.to_owned()), "{name}");
+        assert_eq!(s.control_rate_hz, rate, "{name}");
     }
 }
 

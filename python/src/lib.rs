@@ -1,0 +1,74 @@
+//! # valveless-py
+//!
+//! The Python extension module `valveless._core`: thin bindings over `valveless-env` for the
+//! gymnasium environments and the SB3 adapter of the `valveless` package (DESIGN §1, §4). The
+//! Python shells build spaces, check arguments and cast dtypes; everything else happens here
+//! or in the core crate.
+//!
+//! - [`task::PyTask`] (`_core.Task`): one environment — reset, observe, step, info, layout;
+//! - [`vector::PyVecTask`] (`_core.VecTask`): a batch stepped in one call on a rayon pool with
+//!   the GIL released, in gymnasium's next-step or same-step autoreset mode;
+//! - [`controller::PyController`] (`_core.Controller`): any classical controller acting on the
+//!   task's observations (DESIGN §3: the same trait as the benchmark and the deployed loop);
+//! - [`errors`]: every `EnvError` variant as a specific Python exception, panics as
+//!   `RuntimeError`;
+//! - [`inputs`]: scenario (name, path or dict), preset, control rate and task options;
+//! - [`info`]: the `info` dicts of one environment and of a batch, from one table.
+//!
+//! The typed interface is `python/valveless/_core.pyi`; it is tested from Python
+//! (`tests/python`), since a Rust test harness for an extension module would need libpython.
+
+pub mod controller;
+pub mod errors;
+pub mod info;
+pub mod inputs;
+pub mod layout;
+pub mod task;
+pub mod vector;
+
+use pyo3::prelude::*;
+use valveless_env::{config, scenario::Scenario};
+
+/// Names of the built-in plant presets.
+#[pyfunction]
+fn preset_names() -> Vec<&'static str> {
+    config::preset_names().to_vec()
+}
+
+/// Names of the built-in scenarios.
+#[pyfunction]
+fn scenario_names() -> Vec<&'static str> {
+    Scenario::builtin_names().to_vec()
+}
+
+/// The TOML text of a built-in scenario (a starting point for one's own file or dict).
+#[pyfunction]
+fn scenario_text(name: &str) -> PyResult<&'static str> {
+    errors::guard(|| Scenario::builtin_text(name))
+}
+
+/// The TOML text of a built-in preset (every value with its unit and source).
+#[pyfunction]
+fn preset_text(name: &str) -> PyResult<&'static str> {
+    errors::guard(|| config::preset_text(name))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("PARALLEL_MIN_BATCH", valveless_env::vector::PARALLEL_MIN_BATCH)?;
+    m.add_class::<task::PyTask>()?;
+    m.add_class::<vector::PyVecTask>()?;
+    m.add_class::<controller::PyController>()?;
+    m.add_function(wrap_pyfunction!(controller::controller_names, m)?)?;
+    m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
+    m.add("UnknownNameError", py.get_type::<errors::UnknownNameError>())?;
+    m.add("InvalidInputError", py.get_type::<errors::InvalidInputError>())?;
+    m.add("ResetNeeded", py.get_type::<errors::ResetNeeded>())?;
+    m.add_function(wrap_pyfunction!(preset_names, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario_names, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario_text, m)?)?;
+    m.add_function(wrap_pyfunction!(preset_text, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,60 @@
+"""valveless: gymnasium environments for pump displacement-controlled ("valve-less") single-rod
+hydraulic cylinders, on the Rust simulation of the ``valveless-env`` crate.
+
+>>> import gymnasium, valveless
+>>> env = gymnasium.make("valveless/SingleRod-v0")
+>>> obs, info = env.reset(seed=0)
+>>> obs.shape, env.action_space.shape
+((13,), (1,))
+
+- :class:`SingleRodEnv` (``valveless/SingleRod-v0``) and its Rust-batched vector environment
+  :class:`SingleRodVectorEnv` (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``);
+- the exceptions of the Rust core: :class:`ConfigError` (a ``ValueError``: scenario, preset or
+  option problems, naming the field), :class:`UnknownNameError` (an unknown preset or scenario
+  name), :class:`InvalidInputError` (a ``ValueError``: bad actions, seeds, sizes) and
+  :class:`ResetNeeded` (a ``RuntimeError``: stepping a finished episode);
+- :func:`scenario_names`, :func:`preset_names`, :func:`scenario_text`, :func:`preset_text`: the
+  built-in data files.
+"""
+
+import gymnasium
+
+from valveless._core import (
+    ConfigError,
+    InvalidInputError,
+    ResetNeeded,
+    UnknownNameError,
+    __version__,
+    preset_names,
+    preset_text,
+    scenario_names,
+    scenario_text,
+)
+from valveless.envs import DEFAULT_MAX_EPISODE_STEPS, SingleRodEnv
+from valveless.vector import SingleRodVectorEnv
+
+#: The gymnasium id of the single-rod cylinder tracking task.
+ENV_ID = "valveless/SingleRod-v0"
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="valveless.envs:SingleRodEnv",
+        vector_entry_point="valveless.vector:SingleRodVectorEnv",
+        max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+    )
+
+__all__ = [
+    "ENV_ID",
+    "ConfigError",
+    "InvalidInputError",
+    "ResetNeeded",
+    "SingleRodEnv",
+    "SingleRodVectorEnv",
+    "UnknownNameError",
+    "__version__",
+    "preset_names",
+    "preset_text",
+    "scenario_names",
+    "scenario_text",
+]

@@ -1,0 +1,536 @@
+"""The gymnasium environment ``valveless/SingleRod-v0`` (DESIGN §4) over the Rust task.
+
+This module only builds spaces, checks arguments and casts dtypes; the physics, observation,
+reward and episode end live in the Rust crate ``valveless-env`` (``env/src/task.rs``), reached
+through :class:`valveless._core.Task`.
+
+:func:`core_arguments` and :func:`observation_space` are shared with the vector environment
+(:mod:`valveless.vector`) and the stable-baselines3 adapter, so every front end builds the same
+task from the same keyword arguments.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import secrets
+from collections import deque
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from valveless import _core
+from valveless._core import InvalidInputError
+
+#: Keyword arguments of the environments and their defaults (the ``env_config`` keys).
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "scenario": "randomized",
+    "preset": None,
+    "control_rate_hz": None,
+    "preview_steps": 5,
+    "preview_stride": 5,
+    "pump_action": "current",
+    "valve_actions": False,
+    "reward_weights": None,
+    "terminate_on_safety_event": True,
+}
+
+#: Periods of an episode of the default scenario (``randomized``: 40 s at 50 Hz), the
+#: ``max_episode_steps`` of the registration.
+DEFAULT_MAX_EPISODE_STEPS = 2000
+
+#: How many past states :meth:`SingleRodEnv.render` draws in the pressure plane (5 s at 50 Hz).
+RENDER_TRAIL_LENGTH = 250
+
+
+def resolve_options(
+    env_config: Mapping[str, Any] | None, given: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Merges an ``env_config`` mapping (DESIGN §9, e.g. RLlib's) with keyword arguments.
+
+    ``given`` holds the keyword values as passed (defaults included); a key set in both
+    ``env_config`` and, to a non-default value, as a keyword is an error, as is an unknown key.
+    """
+    options = dict(given)
+    if env_config is None:
+        return options
+    if not isinstance(env_config, Mapping):
+        raise TypeError(
+            f"env_config must be a mapping of keyword arguments, not {type(env_config).__name__}"
+        )
+    allowed = set(given)
+    unknown = sorted(str(k) for k in env_config if k not in allowed)
+    if unknown:
+        raise ValueError(
+            f"env_config: unknown option(s) {', '.join(map(repr, unknown))} "
+            f"(known: {', '.join(sorted(allowed))})"
+        )
+    for key, value in env_config.items():
+        default = DEFAULT_OPTIONS.get(key, None)
+        if given[key] is not default and given[key] != default:
+            raise ValueError(f"option {key!r} given both in env_config and as a keyword argument")
+        options[key] = value
+    return options
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name} must be an integer ≥ {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Checks the environment options and turns them into :class:`valveless._core.Task` /
+    :class:`valveless._core.VecTask` keyword arguments (``scenario``, ``preset``,
+    ``control_rate_hz``, ``config`` as JSON). Errors name the offending option."""
+    unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
+    if unknown:
+        raise ValueError(f"unknown option(s) {', '.join(map(repr, unknown))}")
+    o = {**DEFAULT_OPTIONS, **options}
+    scenario = o["scenario"]
+    if isinstance(scenario, Mapping):
+        scenario = dict(scenario)
+    elif isinstance(scenario, os.PathLike):
+        scenario = os.fspath(scenario)
+    elif not isinstance(scenario, str):
+        raise TypeError(
+            "scenario must be a built-in name, a path to a scenario .toml file or a dict, "
+            f"not {type(scenario).__name__}"
+        )
+    preset = o["preset"]
+    if preset is not None and not isinstance(preset, str):
+        raise TypeError(f"preset must be a preset name or None, not {type(preset).__name__}")
+    rate = o["control_rate_hz"]
+    if rate is not None:
+        if isinstance(rate, bool) or not isinstance(rate, numbers.Real):
+            raise ValueError(f"control_rate_hz must be a number, got {rate!r}")
+        rate = float(rate)
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"control_rate_hz must be finite and > 0, got {rate!r}")
+    if o["pump_action"] not in ("current", "displacement"):
+        raise ValueError(
+            f"pump_action must be 'current' or 'displacement', got {o['pump_action']!r}"
+        )
+    weights = o["reward_weights"]
+    if weights is None:
+        weights = {}
+    elif not isinstance(weights, Mapping):
+        raise TypeError(f"reward_weights must be a dict or None, not {type(weights).__name__}")
+    for key, value in weights.items():
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+            raise ValueError(f"reward_weights[{key!r}] must be a finite number, got {value!r}")
+    config = {
+        "preview_steps": _check_int("preview_steps", o["preview_steps"], 0),
+        "preview_stride": _check_int("preview_stride", o["preview_stride"], 1),
+        "pump_action": o["pump_action"],
+        "valve_actions": _check_bool("valve_actions", o["valve_actions"]),
+        "reward": {str(k): float(v) for k, v in weights.items()},
+        "terminate_on_safety_event": _check_bool(
+            "terminate_on_safety_event", o["terminate_on_safety_event"]
+        ),
+    }
+    return {
+        "scenario": scenario,
+        "preset": preset,
+        "control_rate_hz": rate,
+        "config": json.dumps(config, allow_nan=False),
+    }
+
+
+def _physical_range(name: str, nominal: Mapping[str, Any]) -> tuple[float, float] | None:
+    """Generous limits of the physical value behind an observation entry (the Observation
+    Space table of :class:`SingleRodEnv`); None for an entry this table does not know."""
+    stroke = nominal["cylinder"]["stroke_m"]
+    relief = nominal["valves"]["relief_pressure_pa"]
+    speed = nominal["pump"]["shaft_speed_rpm"]
+    if name in ("position", "reference") or name.startswith("reference_preview_"):
+        return (-0.5 * stroke, 1.5 * stroke)
+    if name == "reference_velocity":
+        return (-10.0, 10.0)
+    if name == "error":
+        return (-1.5 * stroke, 1.5 * stroke)
+    if name in ("pressure_a", "pressure_b"):
+        return (-relief, 4.0 * relief)
+    if name == "shaft_speed":
+        return (-speed, 4.0 * speed)
+    if name.startswith("previous_") and name.endswith("_action"):
+        return (-1.0, 1.0)
+    return None
+
+
+#: Bound of a normalized observation entry that :func:`_physical_range` does not know.
+FALLBACK_BOUND = 1e3
+
+
+def observation_space(core: _core.Task | _core.VecTask) -> spaces.Box:
+    """The float32 Box of one observation: finite bounds that every physically possible value
+    lies inside (Observation Space table of :class:`SingleRodEnv`), normalized like the
+    observation."""
+    nominal = (core.episode() if isinstance(core, _core.Task) else core.episode(0))["nominal"]
+    low, high = [], []
+    for name, offset, scale in zip(
+        core.observation_names, core.observation_offsets, core.observation_scales, strict=True
+    ):
+        limits = _physical_range(name, nominal)
+        if limits is None:
+            low.append(-FALLBACK_BOUND)
+            high.append(FALLBACK_BOUND)
+        else:
+            a, b = ((x - offset) / scale for x in limits)
+            low.append(min(a, b))
+            high.append(max(a, b))
+    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+
+def action_space(action_size: int) -> spaces.Box:
+    """Box(−1, 1) of the pump command (and the two valve commands)."""
+    return spaces.Box(-1.0, 1.0, shape=(action_size,), dtype=np.float32)
+
+
+def random_seed() -> int:
+    """A fresh 63-bit seed for a task nobody seeded (gymnasium: unseeded means random)."""
+    return secrets.randbits(63)
+
+
+def reject_options(options: Mapping[str, Any] | None) -> None:
+    """``reset(options=...)``: no option is supported; an unknown one is an error naming it."""
+    if options:
+        names = ", ".join(repr(k) for k in options)
+        raise ValueError(
+            f"unknown reset option(s) {names}: valveless/SingleRod-v0 takes no reset options; "
+            "change the episodes through the scenario (its [randomize] and [overrides] tables)"
+        )
+
+
+class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
+    """Position tracking with a pump displacement-controlled single-rod cylinder.
+
+    ## Description
+
+    A vertical single-rod cylinder lifts a load (the hydraulic lifter test-bed of the thesis
+    *Adaptive Control of Variable Displacement Pumps*, Ch. 5 and 7). There is no control valve:
+    a variable displacement pump between the two cylinder lines moves the rod, a charge pump
+    holds the charge line at ``P0``, and a shuttle valve connects the lower-pressure line to it
+    (circuit of Fig. 4.1). The agent commands the pump (and optionally the two flow-control
+    valves, the "virtual leakage" of §4.4) once per control period (50 Hz by default, §7.2) to
+    follow a reference trajectory. Near the critical mass (Eq. 4.2) the uncompensated circuit
+    falls into a pressure limit cycle (Table 5.2); the reward penalizes it.
+
+    The simulation is the Rust crate ``valveless-env`` (plant of DESIGN §2, sensors with noise,
+    filter, quantization and delay, seeded domain randomization of §2.5). The default scenario
+    ``randomized`` draws load mass (15…157.8 kg total), shaft speed (800…1200 rpm, with a step
+    at 20 s), bulk modulus (×0.5…1), friction, pump lag, dead zone, sensor noise and delay per
+    episode, and tracks the two-sine reference of §7.2.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``, or ``(3,)`` with ``valve_actions=True``; entries outside
+    [−1, 1] are clipped, NaN/inf are an error. Held over the control period (ZOH).
+
+    | Index | Action | Meaning |
+    |---|---|---|
+    | 0 | pump | ``pump_action="current"``: solenoid current ``a·i_max`` (1800 mA on the testbed; the dead zone of Fig. 7.2 is part of the plant). ``"displacement"``: displacement demand ``a``, sent through the nominal dead-zone inverse (§7.1) |
+    | 1 | valve a | flow-control valve 4a opening ``(a + 1)/2`` (only with ``valve_actions``) |
+    | 2 | valve b | flow-control valve 4b opening ``(a + 1)/2`` (only with ``valve_actions``) |
+
+    ## Observation Space
+
+    ``Box(low, high, (7 + P + A,), float32)`` with ``P = preview_steps`` and ``A`` the action
+    size. Each entry is ``(value − offset)/scale`` of a measured or reference quantity (SI unit
+    below); the layout is data: ``observation_names``, ``observation_units``,
+    ``observation_offsets`` and ``observation_scales`` of ``env.unwrapped``. ``L`` is the
+    stroke, ``P_relief`` the relief pressure and ``n_0`` the nominal shaft speed of the preset;
+    the bounds are the normalized generous physical limits (numbers for the ``testbed``:
+    L = 0.508 m, P_relief = 1500 psi, n_0 = 1000 rpm).
+
+    | Index | Name | Unit | Value | Offset | Scale | Physical limits | Bounds (testbed) |
+    |---|---|---|---|---|---|---|---|
+    | 0 | position | m | measured rod position x (0 = retracted) | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
+    | 1 | reference | m | desired position x_d now | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
+    | 2…1+P | reference_preview_{k} | m | x_d ``k·preview_stride`` periods ahead, k = 1…P | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
+    | 2+P | reference_velocity | m/s | desired velocity now | 0 | 0.5 m/s | [−10, 10] m/s | [-20, 20] |
+    | 3+P | error | m | x_d − x (measured) | 0 | 0.05 m | [−3L/2, 3L/2] | [-15.24, 15.24] |
+    | 4+P | pressure_a | Pa | measured cap-side line pressure p_a (gauge) | 0 | P_relief | [−P_relief, 4·P_relief] | [-1, 4] |
+    | 5+P | pressure_b | Pa | measured rod-side line pressure p_b (gauge) | 0 | P_relief | [−P_relief, 4·P_relief] | [-1, 4] |
+    | 6+P | shaft_speed | rpm | measured pump shaft speed | 0 | n_0 | [−n_0, 4·n_0] | [-1, 4] |
+    | 7+P | previous_pump_action | 1 | pump action of the last step (clipped) | 0 | 1 | [−1, 1] | [-1, 1] |
+    | 8+P | previous_valve_a_action | 1 | valve a action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] | [-1, 1] |
+    | 9+P | previous_valve_b_action | 1 | valve b action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] | [-1, 1] |
+
+    Position, pressures and speed are what the sensors report (noise, low-pass, quantization and
+    transport delay of the episode), so a classical controller can run on the de-normalized
+    observation. The true state is in ``info``.
+
+    ## Rewards
+
+    Minus a cost per period, each term bounded to [0, 1] before its weight
+    (``reward_weights``, keys and defaults below; ``info["reward_terms"]`` reports the weighted
+    terms of the last step):
+
+    ``r = −(tracking·min((e/error_scale_m)², 1) + effort·a² + rate·min((Δa/2)², 1)
+    + oscillation·min(Δp_pp/1 MPa, 1) + energy·min(E_pump/(power_scale_w·dt), 1) + safety)``
+
+    with e = x_d − x (true position), a the pump action, Δa its change, Δp_pp the largest
+    peak-to-peak line pressure inside the period (limit cycles run at 12–42 Hz, above the
+    sampling rate) and E_pump the pump energy delivered in the period.
+
+    | Key | Default | Meaning |
+    |---|---|---|
+    | tracking | 1.0 | weight of the squared normalized tracking error |
+    | error_scale_m | 0.01 | error scale [m] |
+    | effort | 0.01 | weight of the squared pump action |
+    | rate | 0.05 | weight of the squared pump action change |
+    | oscillation | 0.1 | weight of the in-period pressure oscillation |
+    | energy | 0.01 | weight of the pump energy |
+    | power_scale_w | 1000.0 | power scale of the energy term [W] |
+    | safety_penalty_per_step | 2.0 | on a safety event: penalty × (remaining periods + 1), more than any return the rest of the episode could bring |
+
+    ## Starting State
+
+    The rod rests at the scenario's initial position (0.25 m for ``randomized``), pump at zero
+    displacement, line pressures at the static force balance (one line at charge pressure, the
+    other carrying the load). The episode's true parameters, reference and sensor noise are
+    drawn from the scenario with the episode seed: ``reset(seed=s)`` derives it from
+    ``np_random`` (same seed → bitwise identical episode), ``reset()`` draws the next episode of
+    the current seed stream.
+
+    ## Episode End
+
+    - Termination: a safety event in the period — a relief valve opened, a line hit the
+      cavitation floor, or the rod touched an end stop — when ``terminate_on_safety_event``
+      (the default); the last reward carries the safety penalty. ``info["safety_events"]``
+      tells which.
+    - Truncation: the scenario's duration is reached (``randomized``: 40 s = 2000 periods at
+      50 Hz, the registration's ``max_episode_steps``). With another scenario or control rate,
+      pass ``max_episode_steps=`` to ``gymnasium.make`` (or None) so that its ``TimeLimit``
+      matches ``env.unwrapped.max_episode_steps``.
+
+    ## Arguments
+
+    ``gymnasium.make("valveless/SingleRod-v0", **kwargs)`` (after ``import valveless``), or
+    ``SingleRodEnv(env_config, **kwargs)`` with ``env_config`` a dict of the same keywords
+    (RLlib style).
+
+    - ``scenario="randomized"``: a built-in name (``valveless.scenario_names()``), a path to
+      a scenario ``.toml`` (format: ``env/src/scenario.rs``) or a dict of the same content.
+    - ``preset=None``: a built-in plant preset (``testbed``, ``ch3``, ``backhoe``) replacing the
+      scenario's; the scenario is checked again against it.
+    - ``control_rate_hz=None``: replaces the scenario's control rate.
+    - ``preview_steps=5``, ``preview_stride=5``: reference preview entries and their spacing in
+      periods.
+    - ``pump_action="current"``: or ``"displacement"`` (see Action Space).
+    - ``valve_actions=False``: also command the two flow-control valves.
+    - ``reward_weights=None``: a dict overriding some of the reward weights (keys above);
+      unknown keys are an error.
+    - ``terminate_on_safety_event=True``.
+    - ``render_mode=None``: or ``"rgb_array"``: an image of the cylinder (rod in its stroke,
+      chambers coloured by pressure, the reference mark, pressure bars with the charge and relief
+      levels) next to the pressure plane p_a–p_b with the diagonal p_a = p_b and the trajectory
+      of the last 5 s (thesis Fig. 4.12).
+
+    Bad arguments raise ``ValueError``/``TypeError`` naming the option; scenario and preset
+    problems raise ``valveless.ConfigError`` (a ``ValueError``; unknown names:
+    ``valveless.UnknownNameError``), a missing file ``FileNotFoundError``, a bad action
+    ``valveless.InvalidInputError`` (a ``ValueError``), and stepping a finished episode
+    ``valveless.ResetNeeded`` (a ``RuntimeError``).
+
+    The environment pickles: the copy is rebuilt from the constructor arguments and brought to
+    the same state (same episode, same step, same ``np_random``) by replaying the episode's
+    seed and actions, so it steps identically. A scenario given as a path must be readable where
+    it is unpickled; a dict scenario travels inside the pickle.
+
+    ## Version History
+
+    - v0: initial release (observation layout as above; reward of ``env/src/task.rs``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        env_config: Mapping[str, Any] | None = None,
+        *,
+        scenario: str | os.PathLike[str] | Mapping[str, Any] = "randomized",
+        preset: str | None = None,
+        control_rate_hz: float | None = None,
+        preview_steps: int = 5,
+        preview_stride: int = 5,
+        pump_action: str = "current",
+        valve_actions: bool = False,
+        reward_weights: Mapping[str, float] | None = None,
+        terminate_on_safety_event: bool = True,
+        render_mode: str | None = None,
+    ) -> None:
+        given = {
+            "scenario": scenario,
+            "preset": preset,
+            "control_rate_hz": control_rate_hz,
+            "preview_steps": preview_steps,
+            "preview_stride": preview_stride,
+            "pump_action": pump_action,
+            "valve_actions": valve_actions,
+            "reward_weights": reward_weights,
+            "terminate_on_safety_event": terminate_on_safety_event,
+            "render_mode": render_mode,
+        }
+        options = resolve_options(env_config, given)
+        render_mode = options.pop("render_mode")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        self._options = options
+        self.render_mode = render_mode
+        self._core = _core.Task(**core_arguments(options), seed=random_seed())
+        self.observation_space = observation_space(self._core)
+        self.action_space = action_space(self._core.action_size)
+        self._action_shape = (self._core.action_size,)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self._core.control_period_s)}
+        self._trail: deque[tuple[float, float]] = deque(maxlen=RENDER_TRAIL_LENGTH)
+        self._last_info: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------ gymnasium API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        reject_options(options)
+        episode_seed = int(self.np_random.integers(2**63)) if seed is not None else None
+        self._core.reset(episode_seed)
+        info = self._core.info()
+        if self.render_mode is not None:
+            self._trail.clear()
+            self._remember(info)
+        return self._core.observe(), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != self._action_shape:
+            raise InvalidInputError(
+                f"invalid input `action`: shape {a.shape}, expected {self._action_shape} "
+                + ("(pump)" if self._action_shape == (1,) else "(pump, valve a, valve b)")
+            )
+        obs, reward, terminated, truncated, info = self._core.transition(a)
+        if self.render_mode is not None:
+            self._remember(info)
+        return obs, reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn(
+                "render() called without a render mode: pass render_mode='rgb_array' to "
+                "gymnasium.make('valveless/SingleRod-v0', render_mode='rgb_array')"
+            )
+            return None
+        from valveless.render import draw_frame
+
+        info = self._last_info if self._last_info is not None else self._core.info()
+        params = self._core.episode()["params"]
+        return draw_frame(
+            position_m=info["position_m"],
+            reference_m=info["reference_position_m"],
+            pressure_a_pa=info["pressure_a_pa"],
+            pressure_b_pa=info["pressure_b_pa"],
+            stroke_m=params["cylinder"]["stroke_m"],
+            charge_pressure_pa=params["valves"]["charge_pressure_pa"],
+            relief_pressure_pa=params["valves"]["relief_pressure_pa"],
+            trail=list(self._trail),
+        )
+
+    def close(self) -> None:
+        """Releases the render buffers; calling it again does nothing."""
+        self._trail.clear()
+        self._last_info = None
+
+    # ------------------------------------------------------------------ layout and extras
+
+    @property
+    def observation_names(self) -> list[str]:
+        """Observation entry names, in order (the Observation Space table)."""
+        return self._core.observation_names
+
+    @property
+    def observation_units(self) -> list[str]:
+        """SI unit of each observation entry's physical value."""
+        return self._core.observation_units
+
+    @property
+    def observation_offsets(self) -> list[float]:
+        """observation = (value − offset)/scale."""
+        return self._core.observation_offsets
+
+    @property
+    def observation_scales(self) -> list[float]:
+        """observation = (value − offset)/scale."""
+        return self._core.observation_scales
+
+    @property
+    def max_episode_steps(self) -> int:
+        """Control periods per episode of the scenario (its duration × control rate)."""
+        return self._core.max_episode_steps
+
+    @property
+    def control_period_s(self) -> float:
+        """Control period [s]."""
+        return self._core.control_period_s
+
+    @property
+    def episode(self) -> dict[str, Any]:
+        """The current episode as drawn: seed, true ``params`` and ``nominal`` parameters,
+        reference, shaft-speed steps and force pulses."""
+        return self._core.episode()
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The constructor options (the ``env_config`` that rebuilds this environment)."""
+        return dict(self._options)
+
+    @classmethod
+    def from_config(cls, env_config: Mapping[str, Any]) -> SingleRodEnv:
+        """``SingleRodEnv(**env_config)``; ``render_mode`` may be one of the keys."""
+        return cls(env_config)
+
+    def _remember(self, info: dict[str, Any]) -> None:
+        self._last_info = info
+        self._trail.append((info["pressure_a_pa"], info["pressure_b_pa"]))
+
+    # ------------------------------------------------------------------ pickling
+
+    def __getstate__(self) -> dict[str, Any]:
+        seed, resets, actions = self._core.replay_state()
+        rng = self._np_random
+        return {
+            "options": self._options,
+            "render_mode": self.render_mode,
+            "spec": self.spec,
+            "np_random_state": None if rng is None else rng.bit_generator.state,
+            "np_random_seed": self._np_random_seed,
+            "replay": (seed, resets, actions),
+            "trail": list(self._trail),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["options"], render_mode=state["render_mode"])  # type: ignore[misc]
+        self.spec = state["spec"]
+        if state["np_random_state"] is not None:
+            rng = np.random.Generator(np.random.PCG64())
+            rng.bit_generator.state = state["np_random_state"]
+            self._np_random = rng
+            self._np_random_seed = state["np_random_seed"]
+        self._core.restore(*state["replay"])
+        self._trail.extend(state["trail"])
+        if state["trail"]:
+            self._last_info = self._core.info()
