@@ -256,15 +256,29 @@ fn run(cli: Cli) -> Result<(), String> {
             seed,
             plot,
         } => {
-            let suite = Suite::load(&suite).map_err(|e| e.to_string())?;
-            let index = suite.scenarios.iter().position(|s| s.name == scenario).ok_or_else(|| {
-                let names: Vec<&str> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
-                format!(
-                    "suite `{}` has no scenario `{scenario}` (it has: {})",
-                    suite.name,
-                    names.join(", ")
-                )
-            })?;
+            let mut suite = Suite::load(&suite).map_err(|e| e.to_string())?;
+            // A scenario of the suite, else a built-in scenario or a scenario file.
+            let index = match suite.scenarios.iter().position(|s| s.name == scenario) {
+                Some(i) => i,
+                None => {
+                    let loaded = valveless_env::scenario::Scenario::builtin(&scenario)
+                        .or_else(|_| valveless_env::scenario::Scenario::from_file(Path::new(&scenario)))
+                        .map_err(|e| {
+                            let names: Vec<&str> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
+                            format!(
+                                "`{scenario}` is not a scenario of suite `{}` ({}), a built-in scenario or a readable scenario file: {e}",
+                                suite.name,
+                                names.join(", ")
+                            )
+                        })?;
+                    suite.scenarios.push(valveless_bench::suite::SuiteScenario {
+                        name: scenario.clone(),
+                        thesis: loaded.thesis.clone(),
+                        scenario: loaded,
+                    });
+                    suite.scenarios.len() - 1
+                }
+            };
             resolve_controllers(&controller)?;
             let result = run_one(&suite, &controller, index, seed);
             println!("{}", serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?);
