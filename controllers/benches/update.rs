@@ -1,0 +1,49 @@
+//! One `Controller::update` per controller (issue 4 item 4; DESIGN §8 targets: PD < 0.1 µs,
+//! adaptive < 2 µs).
+//!
+//! Run: `cargo bench -p valveless-controllers --bench update`. The controllers see a
+//! slowly moving measurement and reference, so estimators and filters do real work.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use valveless_controllers::{Measurement, Reference, make};
+use valveless_env::config;
+
+fn update(c: &mut Criterion) {
+    let prior = config::preset("testbed").unwrap();
+    // Inputs precomputed, so the timing is the update alone.
+    let inputs: Vec<(Measurement, Reference)> = (0..1000u64)
+        .map(|k| {
+            let t = k as f64 * 0.02;
+            let measurement = Measurement {
+                time_s: t,
+                position_m: 0.25 + 0.1 * (0.5 * t).sin() + 1e-5 * ((k % 7) as f64),
+                pressure_a_pa: 2.0e6 + 1e4 * (3.0 * t).sin(),
+                pressure_b_pa: 1.03e6,
+                shaft_speed_rpm: 1000.0,
+            };
+            let reference = Reference {
+                position_m: 0.25 + 0.1 * (0.5 * t + 0.1).sin(),
+                velocity_m_per_s: 0.05 * (0.5 * t + 0.1).cos(),
+                acceleration_m_per_s2: -0.025 * (0.5 * t + 0.1).sin(),
+            };
+            (measurement, reference)
+        })
+        .collect();
+    let mut group = c.benchmark_group("update");
+    for spec in ["p", "pd", "sp", "adaptive", "hybrid", "vl", "adaptive+vl"] {
+        let mut controller = make(spec, &prior, &serde_json::Value::Null).unwrap();
+        let mut k = 0u64;
+        group.bench_function(spec, |b| {
+            b.iter(|| {
+                k += 1;
+                let (measurement, reference) = &inputs[(k % 1000) as usize];
+                black_box(controller.update(black_box(measurement), black_box(reference), 0.02))
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, update);
+criterion_main!(benches);
