@@ -23,7 +23,7 @@ ROW_KEYS = [
 
 
 def test_the_command_prints_the_table_and_writes_json_with_every_row(tmp_path):
-    out = tmp_path / "bench.json"
+    out = tmp_path / "out" / "bench.json"  # the folder is created
     done = subprocess.run(
         [sys.executable, "-m", "valveless.benchmark", "--seconds", "0.01", "--json", str(out)],
         capture_output=True,
