@@ -3,6 +3,9 @@
 //! direction-dependent friction (the tilting cart, Fig. 7.24), external force pulses and the pump
 //! flow ripple. Open-loop: the pump and valves are driven directly.
 
+mod common;
+use common::ringing_frequency_hz;
+
 use std::f64::consts::TAU;
 
 use valveless_env::config;
@@ -76,28 +79,6 @@ fn without_entrained_air_the_bulk_modulus_is_constant() {
     let betas: Vec<f64> = [0.0, 1e6, 5e6, 10e6].iter().map(|&g| air.bulk_modulus_pa(g)).collect();
     assert!(betas.windows(2).all(|w| w[0] < w[1]), "rises with pressure: {betas:?}");
     assert!(betas[0] < 0.7 * 6.89e8, "a third softer near atmosphere: {betas:?}");
-}
-
-/// Frequency of the velocity oscillation after a small kick, from zero crossings sampled at
-/// 2 kHz (as in `tests/physics.rs`).
-fn ringing_frequency_hz(p: PlantParams, position_m: f64) -> f64 {
-    let mut plant = Plant::new(p, position_m);
-    let mut state = *plant.state();
-    state.velocity_m_per_s = 1e-2;
-    plant.set_state(state);
-    let dt = 5e-4;
-    let mut crossings = Vec::new();
-    let mut last = state.velocity_m_per_s;
-    for k in 0..2000 {
-        plant.advance(&Command::default(), dt);
-        let v = plant.state().velocity_m_per_s;
-        if last > 0.0 && v <= 0.0 {
-            crossings.push(k as f64 * dt);
-        }
-        last = v;
-    }
-    assert!(crossings.len() >= 6, "it rings: {} crossings", crossings.len());
-    (crossings.len() - 1) as f64 / (crossings[crossings.len() - 1] - crossings[0])
 }
 
 #[test]

@@ -1,6 +1,9 @@
 //! Physical behaviours of the plant, each checked against the equation or experiment it comes
 //! from (issue 2, item 7). Open-loop: the pump and valves are driven directly.
 
+mod common;
+use common::ringing_frequency_hz;
+
 use valveless_env::config;
 use valveless_env::params::PlantParams;
 use valveless_env::plant::{Command, Plant};
@@ -25,27 +28,6 @@ fn critical_mass_is_53_4_kg_total_from_the_testbed_geometry() {
     assert!((p.cylinder.piston_area_m2() - 1.1401e-3).abs() < 1e-7);
     assert!((p.cylinder.annulus_area_m2() - 6.3338e-4).abs() < 1e-8);
     assert!((p.critical_mass_kg() - 53.4).abs() < 0.1, "{}", p.critical_mass_kg());
-}
-
-/// Frequency of the velocity oscillation after a small kick, from zero crossings sampled at 2 kHz.
-fn ringing_frequency_hz(p: PlantParams, position_m: f64) -> f64 {
-    let mut plant = Plant::new(p, position_m);
-    let mut state = *plant.state();
-    state.velocity_m_per_s = 1e-2;
-    plant.set_state(state);
-    let dt = 5e-4;
-    let mut crossings = Vec::new();
-    let mut last = state.velocity_m_per_s;
-    for k in 0..2000 {
-        plant.advance(&Command::default(), dt);
-        let v = plant.state().velocity_m_per_s;
-        if last > 0.0 && v <= 0.0 {
-            crossings.push(k as f64 * dt);
-        }
-        last = v;
-    }
-    assert!(crossings.len() >= 6, "it rings: {} crossings", crossings.len());
-    (crossings.len() - 1) as f64 / (crossings[crossings.len() - 1] - crossings[0])
 }
 
 #[test]
