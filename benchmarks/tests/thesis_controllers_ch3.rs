@@ -355,6 +355,10 @@ fn every_controller_runs_on_every_preset_with_finite_commands() {
         ("p+vl-pump", serde_json::json!({})),
         ("pd+vl-pump", serde_json::json!({})),
         ("sp+vl-pump", serde_json::json!({})),
+        ("adaptive", serde_json::json!({})),
+        ("adaptive+vl", serde_json::json!({})),
+        ("hybrid", serde_json::json!({})),
+        ("hybrid+vl", serde_json::json!({})),
     ];
     let episodes = [
         ("step-143kg", episode("step-143kg")),
