@@ -42,6 +42,9 @@ pub struct BatchOutput<'a> {
 /// A batch of tasks on one scenario and configuration.
 pub struct VecTask {
     tasks: Vec<Task>,
+    /// With [`AutoReset::SameStep`]: the task as its episode ended in the last step, before the
+    /// reset (for the ended episode's `info`); `None` for the others.
+    final_tasks: Vec<Option<Task>>,
     pending_reset: Vec<bool>,
     autoreset: AutoReset,
     pool: rayon::ThreadPool,
@@ -79,6 +82,7 @@ impl VecTask {
             })?;
         let observation_size = tasks[0].observation_size();
         Ok(Self {
+            final_tasks: vec![None; tasks.len()],
             pending_reset: vec![false; tasks.len()],
             tasks,
             autoreset,
@@ -105,6 +109,12 @@ impl VecTask {
     /// The tasks (for `info`, layouts, attributes).
     pub fn tasks(&self) -> &[Task] {
         &self.tasks
+    }
+
+    /// With [`AutoReset::SameStep`]: environment `i`'s task as its episode ended in the last
+    /// step (true state, energy, events and reward terms of the final period), if it ended.
+    pub fn final_task(&self, i: usize) -> Option<&Task> {
+        self.final_tasks.get(i).and_then(Option::as_ref)
     }
 
     /// Resets every environment (restarting task i's seed stream at `seeds[i]` if given) and
@@ -151,7 +161,13 @@ impl VecTask {
         }
         let autoreset = self.autoreset;
         let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.current_num_threads() > 1;
-        let step_one = |task: &mut Task, pending: &mut bool, action: &[f32], obs: &mut [f32], final_obs: &mut [f32]| {
+        let step_one = |task: &mut Task,
+                        final_task: &mut Option<Task>,
+                        pending: &mut bool,
+                        action: &[f32],
+                        obs: &mut [f32],
+                        final_obs: &mut [f32]| {
+            *final_task = None;
             if *pending {
                 task.reset(None)?;
                 task.observe(obs);
@@ -165,6 +181,7 @@ impl VecTask {
                     AutoReset::NextStep => *pending = true,
                     AutoReset::SameStep => {
                         final_obs.copy_from_slice(obs);
+                        *final_task = Some(task.clone());
                         task.reset(None)?;
                         task.observe(obs);
                     }
@@ -173,25 +190,27 @@ impl VecTask {
             Ok((t.reward, t.terminated, t.truncated))
         };
         let results: Vec<Result<(f64, bool, bool)>> = if parallel {
-            let (tasks, pending) = (&mut self.tasks, &mut self.pending_reset);
+            let (tasks, finals, pending) = (&mut self.tasks, &mut self.final_tasks, &mut self.pending_reset);
             self.pool.install(|| {
                 tasks
                     .par_iter_mut()
+                    .zip(finals.par_iter_mut())
                     .zip(pending.par_iter_mut())
                     .zip(actions.par_chunks(n_act))
                     .zip(out.observations.par_chunks_mut(n_obs))
                     .zip(out.final_observations.par_chunks_mut(n_obs))
-                    .map(|((((t, p), a), o), f)| step_one(t, p, a, o, f))
+                    .map(|(((((t, ft), p), a), o), f)| step_one(t, ft, p, a, o, f))
                     .collect()
             })
         } else {
             self.tasks
                 .iter_mut()
+                .zip(self.final_tasks.iter_mut())
                 .zip(self.pending_reset.iter_mut())
                 .zip(actions.chunks(n_act))
                 .zip(out.observations.chunks_mut(n_obs))
                 .zip(out.final_observations.chunks_mut(n_obs))
-                .map(|((((t, p), a), o), f)| step_one(t, p, a, o, f))
+                .map(|(((((t, ft), p), a), o), f)| step_one(t, ft, p, a, o, f))
                 .collect()
         };
         for (i, result) in results.into_iter().enumerate() {
@@ -274,6 +293,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn same_step_keeps_the_ended_episode_for_its_info() {
+        // Full extension ends the episode by a safety event (end stop or relief valve): the
+        // final task carries that event and the period it ended at; the task itself restarted.
+        let scenario = Scenario::builtin("randomized").unwrap();
+        let mut v = VecTask::new(&scenario, TaskConfig::default(), &[1, 2], AutoReset::SameStep, 1).unwrap();
+        let (n, o) = (v.num_envs(), v.observation_size());
+        let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
+        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        v.reset(Some(&[1, 2]), &mut obs).unwrap();
+        for _ in 0..500 {
+            let out = BatchOutput {
+                observations: &mut obs,
+                rewards: &mut r,
+                terminated: &mut te,
+                truncated: &mut tr,
+                final_observations: &mut fin,
+            };
+            v.step(&[1.0, 0.0], out).unwrap();
+            if te[0] {
+                let ended = v.final_task(0).expect("the ended episode is kept");
+                assert!(ended.events().any() && ended.is_done());
+                assert!(ended.env().observation().period > 0);
+                assert_eq!(v.tasks()[0].env().observation().period, 0, "env 0 restarted");
+                assert!(v.final_task(1).is_none(), "env 1 did not end");
+                return;
+            }
+            assert!(v.final_task(0).is_none());
+        }
+        panic!("full extension never ended the episode");
     }
 
     #[test]

@@ -258,6 +258,16 @@ impl PyVecTask {
         guard_py(|| info::batch(py, self.inner.tasks(), masks))
     }
 
+    /// In same-step mode: the `info` of environment `index`'s episode as it ended in the last
+    /// step (true state, energy account, safety events, reward terms of its final period), or
+    /// `None` if it did not end then.
+    fn final_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        match self.inner.final_task(index) {
+            Some(task) => guard_py(|| info::single(py, task)).map(Some),
+            None => Ok(None),
+        }
+    }
+
     /// The drawn episode of environment `index`, as a dict.
     fn episode<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
         let task = self.inner.tasks().get(index).ok_or_else(|| {

@@ -258,6 +258,9 @@ class VecEnv(_SB3VecEnv):
         if dones.any():
             final_obs = batch_info["final_obs"]
             for i in np.flatnonzero(dones):
+                # The ended episode's last info (true state, energy, the safety event that
+                # terminated it), as SB3's DummyVecEnv returns the final step's info.
+                infos[i] = dict(self._batch._core.final_info(int(i)) or {})
                 infos[i]["terminal_observation"] = final_obs[i]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         if self._render_mode is not None:

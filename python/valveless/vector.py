@@ -79,9 +79,9 @@ class SingleRodVectorEnv(VectorEnv):
       episode ends resets that environment, ignores its action and returns its first
       observation with reward 0 and both flags false. ``SAME_STEP`` resets within the ending
       step; the ended episode's last observation is in ``infos["final_obs"]`` (an object array,
-      with the ``infos["_final_obs"]`` mask), as gymnasium's ``SyncVectorEnv`` reports it. The
-      true state of the ended episode is gone after the reset, so same-step infos have no
-      ``final_info``;
+      with the ``infos["_final_obs"]`` mask), as gymnasium's ``SyncVectorEnv`` reports it, and
+      its last info (true state, energy, the safety event that ended it) in
+      ``infos["final_info"]`` (an object array of dicts, mask ``infos["_final_info"]``);
     - ``num_threads=0``: threads of the batch's own rayon pool (0 = one per core); batches
       below ``valveless._core.PARALLEL_MIN_BATCH`` environments step on the calling thread.
       Build the vector environment inside the process that steps it (not before an
@@ -206,10 +206,14 @@ class SingleRodVectorEnv(VectorEnv):
             ended = terminated | truncated
             if ended.any():
                 boxed = np.full(self.num_envs, None, dtype=object)
+                final_infos = np.full(self.num_envs, None, dtype=object)
                 for i in np.flatnonzero(ended):
                     boxed[i] = final_obs[i]
+                    final_infos[i] = self._core.final_info(int(i))
                 infos["final_obs"] = boxed
                 infos["_final_obs"] = ended
+                infos["final_info"] = final_infos
+                infos["_final_info"] = ended
         return obs, rewards, terminated, truncated, infos
 
     def _infos(self) -> dict[str, Any]:

@@ -249,3 +249,25 @@ def test_ppo_learns_on_the_rust_batch_and_predicts_valid_actions():
     again, _ = model.predict(obs, deterministic=True)
     np.testing.assert_array_equal(actions, again)
     venv.step(actions)
+
+
+def test_ended_episodes_report_their_final_info_and_safety_event():
+    # Full extension ends every episode by a safety event; the info of the ended step names it
+    # (true state and events of the final period), as SB3's DummyVecEnv returns the final info.
+    import valveless.sb3
+
+    env = valveless.sb3.VecEnv(num_envs=2)
+    env.seed(3)
+    env.reset()
+    for _ in range(500):
+        _, _, dones, infos = env.step(np.ones((2, 1), dtype=np.float32))
+        if dones[0]:
+            info = infos[0]
+            assert "terminal_observation" in info and info["TimeLimit.truncated"] is False
+            assert any(info["safety_events"].values()), info["safety_events"]
+            assert info["reward_terms"]["safety"] > 0
+            assert info["position_m"] > 0.45, "the rod is at the upper end stop, not reset"
+            break
+    else:
+        raise AssertionError("full extension never ended the episode")
+    env.close()

@@ -274,3 +274,23 @@ def test_a_batch_built_before_fork_raises_in_the_child_instead_of_hanging():
     os.close(read)
     # The parent's pool still works.
     parallel.step(np.zeros((n, 1), np.float32))
+
+
+def test_same_step_reports_the_ended_episodes_final_info():
+    envs = gymnasium.make_vec(
+        "valveless/SingleRod-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP,
+    )
+    envs.reset(seed=3)
+    for _ in range(500):
+        _, _, terminated, truncated, infos = envs.step(np.ones((2, 1), dtype=np.float32))
+        if terminated[0]:
+            assert infos["_final_info"][0] and not infos["_final_info"][1]
+            final = infos["final_info"][0]
+            assert any(final["safety_events"].values()) and final["position_m"] > 0.45
+            break
+    else:
+        raise AssertionError("full extension never ended the episode")
+    envs.close()
