@@ -20,7 +20,8 @@ Conventions (those of SB3's ``DummyVecEnv`` over gymnasium environments):
 
 - ``step`` returns ``(obs, rewards, dones, infos)``: obs float32 ``(num_envs, obs_size)``,
   rewards float32, ``dones = terminated | truncated``, and ``infos`` a list of dicts, empty
-  except for the environments whose episode ended in the step, which carry
+  except for the environments whose episode ended in the step, which carry the ended episode's
+  final info (true state, ``energy``, ``safety_events``, ``reward_terms`` of its last period),
   ``terminal_observation`` and ``TimeLimit.truncated`` (``truncated and not terminated``: the
   scenario's duration was reached without a safety event, so the value of the last state must be
   bootstrapped).
