@@ -21,8 +21,8 @@
 //! sent through the nominal dead-zone inverse; the identification uses the clamped u.
 //!
 //! **Prior**: θ̂(0) from the nominal plant — poles 1 and e^(−T/τ_p), gain so that a held u gives
-//! the velocity v = u·D_max·n/60/A1 — and a projection box around it (b̂ ≥ b̂(0)/20 keeps the
-//! law finite). Nothing of the true (randomized) plant is used.
+//! the velocity v = u·D_max·n/60/A1 — and a projection box around it (b̂ within a factor 4 of
+//! b̂(0) keeps the law finite and its sign right). Nothing of the true (randomized) plant is used.
 
 use crate::dead_zone::DeadZoneInverse;
 use crate::rls::{CovarianceBound, DeadZone, Estimator, Projection, Rls, RlsConfig};
