@@ -4,28 +4,14 @@
 //! flow ripple. Open-loop: the pump and valves are driven directly.
 
 mod common;
-use common::ringing_frequency_hz;
+use common::{pump, ringing_frequency_hz, testbed};
 
 use std::f64::consts::TAU;
 
-use valveless_env::config;
 use valveless_env::env::Env;
 use valveless_env::params::PlantParams;
 use valveless_env::plant::{Command, Integrator, Plant, PlantState};
 use valveless_env::scenario::{ForcePulse, Scenario};
-
-fn testbed(added_mass_kg: f64) -> PlantParams {
-    let mut p = config::preset("testbed").unwrap();
-    p.load.added_mass_kg = added_mass_kg;
-    p
-}
-
-fn pump(current_ma: f64) -> Command {
-    Command {
-        pump_current_ma: current_ma,
-        ..Command::default()
-    }
-}
 
 /// The §2.1.1 fit of `FluidParams::entrained_air_drop`: r = 0.335, p_air = 2.33 MPa.
 fn with_entrained_air(mut p: PlantParams) -> PlantParams {

@@ -2,24 +2,9 @@
 //! from (issue 2, item 7). Open-loop: the pump and valves are driven directly.
 
 mod common;
-use common::ringing_frequency_hz;
+use common::{pump, ringing_frequency_hz, testbed};
 
-use valveless_env::config;
-use valveless_env::params::PlantParams;
 use valveless_env::plant::{Command, Plant};
-
-fn testbed(added_mass_kg: f64) -> PlantParams {
-    let mut p = config::preset("testbed").unwrap();
-    p.load.added_mass_kg = added_mass_kg;
-    p
-}
-
-fn pump(current_ma: f64) -> Command {
-    Command {
-        pump_current_ma: current_ma,
-        ..Command::default()
-    }
-}
 
 #[test]
 fn critical_mass_is_53_4_kg_total_from_the_testbed_geometry() {

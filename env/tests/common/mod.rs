@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests of `valveless-env`.
 
+use valveless_env::config;
 use valveless_env::params::PlantParams;
 use valveless_env::plant::{Command, Plant};
 
@@ -23,4 +24,19 @@ pub fn ringing_frequency_hz(p: PlantParams, position_m: f64) -> f64 {
     }
     assert!(crossings.len() >= 6, "it rings: {} crossings", crossings.len());
     (crossings.len() - 1) as f64 / (crossings[crossings.len() - 1] - crossings[0])
+}
+
+/// The `testbed` preset with `added_mass_kg` on the platform.
+pub fn testbed(added_mass_kg: f64) -> PlantParams {
+    let mut p = config::preset("testbed").unwrap();
+    p.load.added_mass_kg = added_mass_kg;
+    p
+}
+
+/// A command of pump current only (valves closed).
+pub fn pump(current_ma: f64) -> Command {
+    Command {
+        pump_current_ma: current_ma,
+        ..Command::default()
+    }
 }
