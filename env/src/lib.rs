@@ -13,6 +13,7 @@
 //! - [`scenario`]: scenario files and seeded randomization (§2.5);
 //! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting;
 //! - [`task`]: observation, action, reward and episode end for learning agents (DESIGN §4);
+//! - [`info`]: the true state, energy account, reward terms and safety events of a step;
 //! - [`vector`]: many tasks stepped in one call, in parallel (rayon).
 //!
 //! ```
@@ -28,6 +29,7 @@ pub mod config;
 pub mod env;
 pub mod error;
 mod exp;
+pub mod info;
 pub mod params;
 pub mod plant;
 pub mod reference;

@@ -14,6 +14,7 @@
 //! count, or stepped from another thread, is stepped by the pool's own workers.
 
 use crate::error::{EnvError, Result};
+use crate::info::StepInfo;
 use crate::scenario::Scenario;
 use crate::task::{Task, TaskConfig};
 use std::cell::RefCell;
@@ -55,6 +56,8 @@ pub struct VecTask {
     /// reset (for the ended episode's `info`); `None` for the others.
     final_tasks: Vec<Option<Task>>,
     pending_reset: Vec<bool>,
+    /// Every task's info after the last step or reset, taken where it stepped ([`crate::info`]).
+    infos: Vec<StepInfo>,
     autoreset: AutoReset,
     pool: Arc<rayon::ThreadPool>,
     observation_size: usize,
@@ -141,6 +144,7 @@ impl VecTask {
         Ok(Self {
             final_tasks: vec![None; tasks.len()],
             pending_reset: vec![false; tasks.len()],
+            infos: tasks.iter().map(StepInfo::of).collect(),
             tasks,
             autoreset,
             pool,
@@ -168,6 +172,11 @@ impl VecTask {
         &self.tasks
     }
 
+    /// Every task's info after the last [`step`](Self::step) or [`reset`](Self::reset).
+    pub fn infos(&self) -> &[StepInfo] {
+        &self.infos
+    }
+
     /// With [`AutoReset::SameStep`]: environment `i`'s task as its episode ended in the last
     /// step (true state, energy, events and reward terms of the final period), if it ended.
     pub fn final_task(&self, i: usize) -> Option<&Task> {
@@ -182,9 +191,15 @@ impl VecTask {
             self.check_rows("seeds", seeds.len(), 1)?;
         }
         let n = self.observation_size;
-        for (i, (task, row)) in self.tasks.iter_mut().zip(observations.chunks_mut(n)).enumerate() {
+        let rows = self
+            .tasks
+            .iter_mut()
+            .zip(observations.chunks_mut(n))
+            .zip(&mut self.infos);
+        for (i, ((task, row), info)) in rows.enumerate() {
             task.reset(seeds.map(|s| s[i]))?;
             task.observe(row);
+            *info = StepInfo::of(task);
         }
         self.pending_reset.iter_mut().for_each(|p| *p = false);
         Ok(())
@@ -218,12 +233,12 @@ impl VecTask {
         }
         let autoreset = self.autoreset;
         let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.current_num_threads() > 1;
-        let step_one = |task: &mut Task,
-                        final_task: &mut Option<Task>,
-                        pending: &mut bool,
-                        action: &[f32],
-                        obs: &mut [f32],
-                        final_obs: &mut [f32]| {
+        let step_task = |task: &mut Task,
+                         final_task: &mut Option<Task>,
+                         pending: &mut bool,
+                         action: &[f32],
+                         obs: &mut [f32],
+                         final_obs: &mut [f32]| {
             *final_task = None;
             if *pending {
                 task.reset(None)?;
@@ -257,9 +272,11 @@ impl VecTask {
                 .zip(part.pending.iter_mut())
                 .zip(part.actions.chunks(n_act))
                 .zip(part.observations.chunks_mut(n_obs))
-                .zip(part.final_observations.chunks_mut(n_obs));
-            for ((((((t, ft), p), a), o), f), result) in rows.zip(part.results.iter_mut()) {
-                *result = step_one(t, ft, p, a, o, f);
+                .zip(part.final_observations.chunks_mut(n_obs))
+                .zip(part.infos.iter_mut());
+            for (((((((t, ft), p), a), o), f), info), result) in rows.zip(part.results.iter_mut()) {
+                *result = step_task(t, ft, p, a, o, f);
+                *info = StepInfo::of(t);
             }
         };
         let whole = Part {
@@ -269,6 +286,7 @@ impl VecTask {
             actions,
             observations: out.observations,
             final_observations: out.final_observations,
+            infos: &mut self.infos,
             results: &mut results,
         };
         if parallel {
@@ -320,6 +338,7 @@ struct Part<'a> {
     actions: &'a [f32],
     observations: &'a mut [f32],
     final_observations: &'a mut [f32],
+    infos: &'a mut [StepInfo],
     results: &'a mut [Result<(f64, bool, bool)>],
 }
 
@@ -336,6 +355,7 @@ impl<'a> Part<'a> {
             let (actions, actions_rest) = rest.actions.split_at(k * n_act);
             let (observations, observations_rest) = rest.observations.split_at_mut(k * n_obs);
             let (final_observations, final_rest) = rest.final_observations.split_at_mut(k * n_obs);
+            let (infos, infos_rest) = rest.infos.split_at_mut(k);
             let (results, results_rest) = rest.results.split_at_mut(k);
             parts.push(Part {
                 tasks,
@@ -344,6 +364,7 @@ impl<'a> Part<'a> {
                 actions,
                 observations,
                 final_observations,
+                infos,
                 results,
             });
             rest = Part {
@@ -353,6 +374,7 @@ impl<'a> Part<'a> {
                 actions: actions_rest,
                 observations: observations_rest,
                 final_observations: final_rest,
+                infos: infos_rest,
                 results: results_rest,
             };
         }
@@ -426,6 +448,25 @@ mod tests {
         let mut v = batch(2, AutoReset::SameStep, &seeds);
         let elsewhere = std::thread::scope(|scope| scope.spawn(|| rollout(&mut v, 120)).join().unwrap());
         assert_eq!(elsewhere, one, "stepped from another thread");
+    }
+
+    /// The infos taken on the worker threads are those of the tasks as they are after the step,
+    /// resets (both rules) included.
+    #[test]
+    fn infos_are_the_tasks_after_each_step() {
+        let seeds: Vec<u64> = (0..16).collect();
+        for autoreset in [AutoReset::NextStep, AutoReset::SameStep] {
+            let mut v = batch(2, autoreset, &seeds);
+            let mut resets = 0;
+            for k in 0..300 {
+                let ended = rollout(&mut v, 1).iter().filter(|row| row.2 || row.3).count();
+                resets += ended;
+                for (i, task) in v.tasks().iter().enumerate() {
+                    assert_eq!(v.infos()[i], StepInfo::of(task), "{autoreset:?} env {i} step {k}");
+                }
+            }
+            assert!(resets > 0, "{autoreset:?}: the rollout must cross episode ends");
+        }
     }
 
     #[test]

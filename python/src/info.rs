@@ -1,195 +1,159 @@
-//! The `info` of a step as data: one table of named getters on a [`Task`], turned into a dict of
-//! Python scalars for one environment or a dict of numpy arrays (one entry per environment, in
-//! gymnasium's vector format) for a batch. Both come from the same table, so a vector
-//! environment's infos equal the single environment's key by key.
+//! The `info` of a step in Python: a [`StepInfo`] record (`valveless_env::info`, which names
+//! and documents every entry) turned into a dict of Python scalars for one environment, or the
+//! records of a batch into a dict of numpy arrays (one entry per environment, in gymnasium's
+//! vector format). Both come from the same record and tables, so a vector environment's infos
+//! equal the single environment's key by key.
 //!
-//! Layout (SI units in the names):
-//! - top level: `time_s`, the true plant state (`position_m`, `velocity_m_per_s`,
-//!   `pressure_a_pa`, `pressure_b_pa`, `displacement_fraction`, `shuttle_spool`,
-//!   `valve_opening_a`, `valve_opening_b`, `shaft_speed_rpm`), the reference
-//!   (`reference_position_m`, `reference_velocity_m_per_s`) and `episode_seed`;
-//! - `energy`: the episode's energy account so far [J] (`EnergyAccount`);
-//! - `reward_terms`: the weighted cost terms of the last step (reward = −their sum);
-//! - `safety_events`: which safety events happened during the last step.
+//! Layout: the [`STATE`] entries and `episode_seed` at the top level, and the sub-dicts
+//! `energy` ([`ENERGY`]), `reward_terms` ([`REWARD_TERMS`]) and `safety_events`
+//! ([`SAFETY_EVENTS`]).
 
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyString};
-use valveless_env::task::Task;
+use valveless_env::info::{ENERGY, REWARD_TERMS, SAFETY_EVENTS, STATE, StepInfo};
 
-type Number = fn(&Task) -> f64;
-type Flag = fn(&Task) -> bool;
+/// Keys of one group with their `_`-prefixed mask keys, made once as Python strings (building a
+/// key per entry and step would cost more than the value).
+struct Names {
+    keys: Vec<Py<PyString>>,
+    masks: Vec<Py<PyString>>,
+}
 
-/// Top-level float entries.
-const STATE: &[(&str, Number)] = &[
-    ("time_s", |t| t.env().plant().time_s()),
-    ("position_m", |t| t.state().position_m),
-    ("velocity_m_per_s", |t| t.state().velocity_m_per_s),
-    ("pressure_a_pa", |t| t.state().pressure_a_pa),
-    ("pressure_b_pa", |t| t.state().pressure_b_pa),
-    ("displacement_fraction", |t| t.state().displacement_fraction),
-    ("shuttle_spool", |t| t.state().shuttle_spool),
-    ("valve_opening_a", |t| t.state().valve_opening_a),
-    ("valve_opening_b", |t| t.state().valve_opening_b),
-    ("shaft_speed_rpm", |t| t.env().plant().shaft_speed_rpm()),
-    ("reference_position_m", |t| t.env().observation().reference.position_m),
-    ("reference_velocity_m_per_s", |t| {
-        t.env().observation().reference.velocity_m_per_s
-    }),
-];
+impl Names {
+    fn new(py: Python<'_>, names: impl IntoIterator<Item = &'static str>) -> Self {
+        let (keys, masks) = names
+            .into_iter()
+            .map(|n| {
+                (
+                    PyString::intern(py, n).unbind(),
+                    PyString::intern(py, &format!("_{n}")).unbind(),
+                )
+            })
+            .unzip();
+        Self { keys, masks }
+    }
+}
 
-/// `energy` entries [J].
-const ENERGY: &[(&str, Number)] = &[
-    ("pump_delivered_j", |t| t.energy().pump_delivered_j),
-    ("pump_regenerated_j", |t| t.energy().pump_regenerated_j),
-    ("charge_supplied_j", |t| t.energy().charge_supplied_j),
-    ("charge_returned_j", |t| t.energy().charge_returned_j),
-    ("check_valve_loss_j", |t| t.energy().check_valve_loss_j),
-    ("shuttle_valve_loss_j", |t| t.energy().shuttle_valve_loss_j),
-    ("flow_control_loss_j", |t| t.energy().flow_control_loss_j),
-    ("relief_loss_j", |t| t.energy().relief_loss_j),
-    ("leakage_loss_j", |t| t.energy().leakage_loss_j),
-    ("friction_loss_j", |t| t.energy().friction_loss_j),
-    ("end_stop_loss_j", |t| t.energy().end_stop_loss_j),
-    ("external_work_j", |t| t.energy().external_work_j),
-];
+/// The numbers of one group in a record.
+type Numbers = fn(&StepInfo) -> &[f64];
 
-/// `reward_terms` entries (weighted costs).
-const REWARD_TERMS: &[(&str, Number)] = &[
-    ("tracking", |t| t.reward_terms().tracking),
-    ("effort", |t| t.reward_terms().effort),
-    ("rate", |t| t.reward_terms().rate),
-    ("oscillation", |t| t.reward_terms().oscillation),
-    ("energy", |t| t.reward_terms().energy),
-    ("safety", |t| t.reward_terms().safety),
-];
-
-/// `safety_events` entries.
-const SAFETY_EVENTS: &[(&str, Flag)] = &[
-    ("end_stop", |t| t.events().end_stop),
-    ("relief", |t| t.events().relief),
-    ("cavitation", |t| t.events().cavitation),
-];
-
-/// The dict keys as Python strings, made once (building a key per entry and step would cost
-/// more than the value).
 struct Keys {
-    state: Vec<Py<PyString>>,
-    energy: Vec<Py<PyString>>,
-    reward_terms: Vec<Py<PyString>>,
-    safety_events: Vec<Py<PyString>>,
-    /// `_`-prefixed mask keys, in the same order.
-    masks: [Vec<Py<PyString>>; 4],
-    /// `episode_seed`, `energy`, `reward_terms`, `safety_events` and their masks.
-    groups: [Py<PyString>; 4],
-    group_masks: [Py<PyString>; 4],
+    state: Names,
+    energy: Names,
+    reward_terms: Names,
+    safety_events: Names,
+    /// `episode_seed`, `energy`, `reward_terms`, `safety_events`.
+    groups: Names,
 }
 
 static KEYS: PyOnceLock<Keys> = PyOnceLock::new();
 
 fn keys(py: Python<'_>) -> &Keys {
-    KEYS.get_or_init(py, || {
-        let names = |entries: &[&str]| -> Vec<Py<PyString>> {
-            entries.iter().map(|n| PyString::intern(py, n).unbind()).collect()
-        };
-        let masks = |entries: &[&str]| -> Vec<Py<PyString>> {
-            entries
-                .iter()
-                .map(|n| PyString::intern(py, &format!("_{n}")).unbind())
-                .collect()
-        };
-        let state: Vec<&str> = STATE.iter().map(|e| e.0).collect();
-        let energy: Vec<&str> = ENERGY.iter().map(|e| e.0).collect();
-        let reward_terms: Vec<&str> = REWARD_TERMS.iter().map(|e| e.0).collect();
-        let safety_events: Vec<&str> = SAFETY_EVENTS.iter().map(|e| e.0).collect();
-        let groups = ["episode_seed", "energy", "reward_terms", "safety_events"];
-        Keys {
-            state: names(&state),
-            energy: names(&energy),
-            reward_terms: names(&reward_terms),
-            safety_events: names(&safety_events),
-            masks: [
-                masks(&state),
-                masks(&energy),
-                masks(&reward_terms),
-                masks(&safety_events),
-            ],
-            groups: groups.map(|g| PyString::intern(py, g).unbind()),
-            group_masks: groups.map(|g| PyString::intern(py, &format!("_{g}")).unbind()),
-        }
+    KEYS.get_or_init(py, || Keys {
+        state: Names::new(py, STATE.map(|e| e.0)),
+        energy: Names::new(py, ENERGY.map(|e| e.0)),
+        reward_terms: Names::new(py, REWARD_TERMS.map(|e| e.0)),
+        safety_events: Names::new(py, SAFETY_EVENTS.map(|e| e.0)),
+        groups: Names::new(py, ["episode_seed", "energy", "reward_terms", "safety_events"]),
     })
 }
 
-/// The info of one task as a dict of Python floats, bools and ints.
-pub fn single<'py>(py: Python<'py>, task: &Task) -> PyResult<Bound<'py, PyDict>> {
+/// The info of one environment as a dict of Python floats, bools and ints.
+pub fn single<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
     let k = keys(py);
-    let numbers = |entries: &[(&str, Number)], keys: &[Py<PyString>]| -> PyResult<Bound<'py, PyDict>> {
+    let group = |names: &Names, values: &[f64]| -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        for ((_, get), key) in entries.iter().zip(keys) {
-            d.set_item(key.bind(py), get(task))?;
+        for (key, value) in names.keys.iter().zip(values) {
+            d.set_item(key.bind(py), value)?;
         }
         Ok(d)
     };
-    let info = numbers(STATE, &k.state)?;
-    info.set_item(k.groups[0].bind(py), task.env().episode().seed)?;
-    info.set_item(k.groups[1].bind(py), numbers(ENERGY, &k.energy)?)?;
-    info.set_item(k.groups[2].bind(py), numbers(REWARD_TERMS, &k.reward_terms)?)?;
+    let top = group(&k.state, &info.state)?;
+    let g = &k.groups.keys;
+    top.set_item(g[0].bind(py), info.episode_seed)?;
+    top.set_item(g[1].bind(py), group(&k.energy, &info.energy)?)?;
+    top.set_item(g[2].bind(py), group(&k.reward_terms, &info.reward_terms)?)?;
     let events = PyDict::new(py);
-    for ((_, get), key) in SAFETY_EVENTS.iter().zip(&k.safety_events) {
-        events.set_item(key.bind(py), get(task))?;
+    for (key, value) in k.safety_events.keys.iter().zip(info.safety_events) {
+        events.set_item(key.bind(py), value)?;
     }
-    info.set_item(k.groups[3].bind(py), events)?;
-    Ok(info)
+    top.set_item(g[3].bind(py), events)?;
+    Ok(top)
+}
+
+/// The dicts of a batch's infos with every key in place (values `None`) and, with masks, every
+/// `_key` mask set: copying a dict of fixed keys costs less than building it, and the all-true
+/// mask (read-only) is shared by every step of the batch.
+pub struct BatchTemplate {
+    top: Py<PyDict>,
+    energy: Py<PyDict>,
+    reward_terms: Py<PyDict>,
+    safety_events: Py<PyDict>,
+}
+
+impl BatchTemplate {
+    /// The template of a batch of `num_envs` environments, with or without the masks.
+    pub fn new(py: Python<'_>, num_envs: usize, masks: bool) -> PyResult<Self> {
+        let k = keys(py);
+        let mask = PyArray1::from_vec(py, vec![true; num_envs]);
+        mask.call_method1("setflags", (false,))?;
+        let dict = |names: &Names| -> PyResult<Bound<'_, PyDict>> {
+            let d = PyDict::new(py);
+            for (key, mask_key) in names.keys.iter().zip(&names.masks) {
+                d.set_item(key.bind(py), py.None())?;
+                if masks {
+                    d.set_item(mask_key.bind(py), &mask)?;
+                }
+            }
+            Ok(d)
+        };
+        let top = dict(&k.state)?;
+        top.update(dict(&k.groups)?.as_mapping())?;
+        Ok(Self {
+            top: top.unbind(),
+            energy: dict(&k.energy)?.unbind(),
+            reward_terms: dict(&k.reward_terms)?.unbind(),
+            safety_events: dict(&k.safety_events)?.unbind(),
+        })
+    }
 }
 
 /// The infos of a batch in gymnasium's vector format: every key maps to an array with one entry
-/// per task and, with `masks`, is paired with a boolean array `_key` saying which environments
-/// report it — all of them, so every key shares one read-only all-true mask.
-pub fn batch<'py>(py: Python<'py>, tasks: &[Task], masks: bool) -> PyResult<Bound<'py, PyDict>> {
+/// per environment, paired (if `template` has masks) with a boolean array `_key` saying which
+/// environments report it — all of them, so every key shares one read-only all-true mask.
+pub fn batch<'py>(py: Python<'py>, infos: &[StepInfo], template: &BatchTemplate) -> PyResult<Bound<'py, PyDict>> {
     let k = keys(py);
-    let mask = if masks {
-        let m = PyArray1::from_slice(py, &vec![true; tasks.len()]);
-        m.call_method1("setflags", (false,))?;
-        Some(m)
-    } else {
-        None
-    };
-    let add_mask = |d: &Bound<'py, PyDict>, key: &Py<PyString>| -> PyResult<()> {
-        match &mask {
-            Some(m) => d.set_item(key.bind(py), m),
-            None => Ok(()),
-        }
-    };
-    let mut values = Vec::with_capacity(tasks.len());
-    let mut numbers = |d: &Bound<'py, PyDict>, entries: &[(&str, Number)], group: usize| -> PyResult<()> {
-        let names = [&k.state, &k.energy, &k.reward_terms][group];
-        for (((_, get), key), mask_key) in entries.iter().zip(names).zip(&k.masks[group]) {
-            values.clear();
-            values.extend(tasks.iter().map(get));
-            d.set_item(key.bind(py), PyArray1::from_slice(py, &values))?;
-            add_mask(d, mask_key)?;
+    let mut column = Vec::with_capacity(infos.len());
+    // Sets each entry of `names` to the array of its values over the batch.
+    let mut fill = |d: &Bound<'py, PyDict>, names: &Names, get: Numbers| -> PyResult<()> {
+        for (i, key) in names.keys.iter().enumerate() {
+            column.clear();
+            column.extend(infos.iter().map(|info| get(info)[i]));
+            d.set_item(key.bind(py), PyArray1::from_slice(py, &column))?;
         }
         Ok(())
     };
-    let info = PyDict::new(py);
-    numbers(&info, STATE, 0)?;
-    let seeds: Vec<u64> = tasks.iter().map(|t| t.env().episode().seed).collect();
-    info.set_item(k.groups[0].bind(py), PyArray1::from_slice(py, &seeds))?;
-    add_mask(&info, &k.group_masks[0])?;
-    for (group, entries) in [(1, ENERGY), (2, REWARD_TERMS)] {
-        let d = PyDict::new(py);
-        numbers(&d, entries, group)?;
-        info.set_item(k.groups[group].bind(py), d)?;
-        add_mask(&info, &k.group_masks[group])?;
+    let top = template.top.bind(py).copy()?;
+    fill(&top, &k.state, |info| &info.state)?;
+    let g = &k.groups.keys;
+    let seeds: Vec<u64> = infos.iter().map(|info| info.episode_seed).collect();
+    top.set_item(g[0].bind(py), PyArray1::from_vec(py, seeds))?;
+    let groups: [(&Py<PyDict>, &Names, Numbers); 2] = [
+        (&template.energy, &k.energy, |info| &info.energy),
+        (&template.reward_terms, &k.reward_terms, |info| &info.reward_terms),
+    ];
+    for ((template, names, get), key) in groups.into_iter().zip(&g[1..]) {
+        let d = template.bind(py).copy()?;
+        fill(&d, names, get)?;
+        top.set_item(key.bind(py), d)?;
     }
-    let events = PyDict::new(py);
-    for (((_, get), key), mask_key) in SAFETY_EVENTS.iter().zip(&k.safety_events).zip(&k.masks[3]) {
-        let flags: Vec<bool> = tasks.iter().map(get).collect();
-        events.set_item(key.bind(py), PyArray1::from_slice(py, &flags))?;
-        add_mask(&events, mask_key)?;
+    let events = template.safety_events.bind(py).copy()?;
+    for (i, key) in k.safety_events.keys.iter().enumerate() {
+        let flags: Vec<bool> = infos.iter().map(|info| info.safety_events[i]).collect();
+        events.set_item(key.bind(py), PyArray1::from_vec(py, flags))?;
     }
-    info.set_item(k.groups[3].bind(py), events)?;
-    add_mask(&info, &k.group_masks[3])?;
-    Ok(info)
+    top.set_item(g[3].bind(py), events)?;
+    Ok(top)
 }

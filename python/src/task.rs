@@ -8,6 +8,7 @@
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use valveless_env::info::StepInfo;
 use valveless_env::task::{ObservationField, Task};
 
 use crate::errors::{guard, guard_py};
@@ -130,7 +131,7 @@ impl PyTask {
 
     /// True state, energy account, reward terms and safety events of the last step.
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        guard_py(|| info::single(py, &self.task))
+        guard_py(|| info::single(py, &StepInfo::of(&self.task)))
     }
 
     /// The drawn episode (true and nominal parameters, reference, schedules, seeds) as a dict.

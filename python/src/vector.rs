@@ -18,7 +18,9 @@ use numpy::{
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::sync::OnceLock;
 use valveless_env::EnvError;
+use valveless_env::info::StepInfo;
 use valveless_env::task::ObservationField;
 use valveless_env::vector::{AutoReset, BatchOutput, PARALLEL_MIN_BATCH, VecTask};
 
@@ -33,6 +35,8 @@ pub struct PyVecTask {
     autoreset: AutoReset,
     num_threads: usize,
     pid: u32,
+    /// The dicts `info` copies, without and with masks (made at the first call).
+    info_templates: [OnceLock<info::BatchTemplate>; 2],
 }
 
 /// The step outputs as owned buffers (filled without the GIL).
@@ -128,6 +132,7 @@ impl PyVecTask {
             autoreset,
             num_threads,
             pid: std::process::id(),
+            info_templates: Default::default(),
         })
     }
 
@@ -256,7 +261,15 @@ impl PyVecTask {
     /// environment; with `masks`, each key paired with an all-true `_key` array).
     #[pyo3(signature = (masks=true))]
     fn info<'py>(&self, py: Python<'py>, masks: bool) -> PyResult<Bound<'py, PyDict>> {
-        guard_py(|| info::batch(py, self.inner.tasks(), masks))
+        let template = &self.info_templates[usize::from(masks)];
+        let template = match template.get() {
+            Some(t) => t,
+            None => {
+                let made = info::BatchTemplate::new(py, self.inner.num_envs(), masks)?;
+                template.get_or_init(|| made)
+            }
+        };
+        guard_py(|| info::batch(py, self.inner.infos(), template))
     }
 
     /// In same-step mode: the `info` of environment `index`'s episode as it ended in the last
@@ -264,7 +277,7 @@ impl PyVecTask {
     /// `None` if it did not end then.
     fn final_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
         match self.inner.final_task(index) {
-            Some(task) => guard_py(|| info::single(py, task)).map(Some),
+            Some(task) => guard_py(|| info::single(py, &StepInfo::of(task))).map(Some),
             None => Ok(None),
         }
     }
