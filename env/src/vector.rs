@@ -19,6 +19,8 @@ use crate::scenario::Scenario;
 use crate::task::{Task, TaskConfig};
 use std::cell::RefCell;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 /// Below this many environments the batch steps on the calling thread.
 pub const PARALLEL_MIN_BATCH: usize = 8;
@@ -60,7 +62,46 @@ pub struct VecTask {
     infos: Vec<StepInfo>,
     autoreset: AutoReset,
     pool: Arc<rayon::ThreadPool>,
+    caller_share: CallerShare,
     observation_size: usize,
+}
+
+/// How many environments the calling thread steps in a parallel step, tuned from step to step
+/// so that the other workers finish a little before it: the caller then never waits for a worker
+/// (a wait costs a sleep and a wake-up, 4–5 µs on a 2-vCPU VM), and a worker that wakes late
+/// (5–10 µs after Python ran between two steps) gets fewer environments. The share moves by one
+/// environment per step at most, so the environments stay on their cores.
+#[derive(Clone, Copy, Debug, Default)]
+struct CallerShare {
+    /// 0 until the first parallel step.
+    envs: usize,
+}
+
+impl CallerShare {
+    /// The caller's environments out of `n` on `threads` threads (an equal part at first).
+    fn get(&mut self, n: usize, threads: usize) -> usize {
+        if self.envs == 0 {
+            self.envs = n.div_ceil(threads);
+        }
+        self.envs
+    }
+
+    /// One environment more when the caller finished before the last worker, one fewer when
+    /// the last worker finished more than one of the caller's environments before it (end times
+    /// in ns since the step started; a worker's share must keep at least one environment).
+    fn adjust(&mut self, caller_end_ns: u64, workers_end_ns: u64, n: usize, threads: usize) {
+        let per_env_ns = caller_end_ns / self.envs as u64;
+        if workers_end_ns > caller_end_ns {
+            self.envs = (self.envs + 1).min((n + 1).saturating_sub(threads).max(1));
+        } else if caller_end_ns - workers_end_ns > per_env_ns && self.envs > 1 {
+            self.envs -= 1;
+        }
+    }
+}
+
+/// Nanoseconds since `start` (saturating; steps last microseconds).
+fn nanos_since(start: Instant) -> u64 {
+    u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX)
 }
 
 thread_local! {
@@ -148,6 +189,7 @@ impl VecTask {
             tasks,
             autoreset,
             pool,
+            caller_share: CallerShare::default(),
             observation_size,
         })
     }
@@ -290,24 +332,36 @@ impl VecTask {
             results: &mut results,
         };
         if parallel {
-            // One contiguous part per thread: the calling thread steps the first and the other
-            // workers take the rest, so environment i usually steps on the same core from step to
-            // step and its state stays in that core's cache (dynamic splitting moved environments
-            // between the cores and lost a tenth of the two-thread speed-up). Not a broadcast:
-            // that would wait for the building thread, which may not be the one stepping.
+            // One contiguous part per thread: the calling thread steps the first (its size tuned
+            // by `CallerShare`) and the other workers take the rest, so environment i usually
+            // steps on the same core from step to step and its state stays in that core's cache
+            // (dynamic splitting moved environments between the cores and lost a tenth of the
+            // two-thread speed-up). Not a broadcast: that would wait for the building thread,
+            // which may not be the one stepping.
             let threads = self.pool.current_num_threads();
-            let mut parts = whole.split(n.div_ceil(threads), n_act, n_obs).into_iter();
+            let caller_share = self.caller_share.get(n, threads);
+            let mut parts = whole.split_first(caller_share, threads - 1, n_act, n_obs).into_iter();
             let first = parts.next();
+            let start = Instant::now();
+            let workers_end_ns = AtomicU64::new(0);
+            let mut caller_end_ns = 0;
             self.pool.install(|| {
                 rayon::scope(|scope| {
                     for part in parts {
-                        scope.spawn(move |_| step_range(part));
+                        let workers_end_ns = &workers_end_ns;
+                        scope.spawn(move |_| {
+                            step_range(part);
+                            workers_end_ns.fetch_max(nanos_since(start), Ordering::Relaxed);
+                        });
                     }
                     if let Some(first) = first {
                         step_range(first);
                     }
+                    caller_end_ns = nanos_since(start);
                 })
             });
+            self.caller_share
+                .adjust(caller_end_ns, workers_end_ns.into_inner(), n, threads);
         } else {
             step_range(whole);
         }
@@ -343,21 +397,33 @@ struct Part<'a> {
 }
 
 impl<'a> Part<'a> {
-    /// Consecutive parts of `size` environments (the last one shorter).
-    fn split(self, size: usize, n_act: usize, n_obs: usize) -> Vec<Part<'a>> {
-        let mut parts = Vec::new();
-        let mut rest = self;
+    /// The first `first` environments, then the rest in `others` parts of (nearly) equal size.
+    fn split_first(self, first: usize, others: usize, n_act: usize, n_obs: usize) -> Vec<Part<'a>> {
+        let (head, rest) = self.split_at(first, n_act, n_obs);
+        let size = rest.tasks.len().div_ceil(others.max(1)).max(1);
+        let mut parts = vec![head];
+        let mut rest = rest;
         while !rest.tasks.is_empty() {
             let k = size.min(rest.tasks.len());
-            let (tasks, tasks_rest) = rest.tasks.split_at_mut(k);
-            let (finals, finals_rest) = rest.finals.split_at_mut(k);
-            let (pending, pending_rest) = rest.pending.split_at_mut(k);
-            let (actions, actions_rest) = rest.actions.split_at(k * n_act);
-            let (observations, observations_rest) = rest.observations.split_at_mut(k * n_obs);
-            let (final_observations, final_rest) = rest.final_observations.split_at_mut(k * n_obs);
-            let (infos, infos_rest) = rest.infos.split_at_mut(k);
-            let (results, results_rest) = rest.results.split_at_mut(k);
-            parts.push(Part {
+            let (part, tail) = rest.split_at(k, n_act, n_obs);
+            parts.push(part);
+            rest = tail;
+        }
+        parts
+    }
+
+    /// The first `k` environments and the others.
+    fn split_at(self, k: usize, n_act: usize, n_obs: usize) -> (Part<'a>, Part<'a>) {
+        let (tasks, tasks_rest) = self.tasks.split_at_mut(k);
+        let (finals, finals_rest) = self.finals.split_at_mut(k);
+        let (pending, pending_rest) = self.pending.split_at_mut(k);
+        let (actions, actions_rest) = self.actions.split_at(k * n_act);
+        let (observations, observations_rest) = self.observations.split_at_mut(k * n_obs);
+        let (final_observations, final_rest) = self.final_observations.split_at_mut(k * n_obs);
+        let (infos, infos_rest) = self.infos.split_at_mut(k);
+        let (results, results_rest) = self.results.split_at_mut(k);
+        (
+            Part {
                 tasks,
                 finals,
                 pending,
@@ -366,8 +432,8 @@ impl<'a> Part<'a> {
                 final_observations,
                 infos,
                 results,
-            });
-            rest = Part {
+            },
+            Part {
                 tasks: tasks_rest,
                 finals: finals_rest,
                 pending: pending_rest,
@@ -376,9 +442,8 @@ impl<'a> Part<'a> {
                 final_observations: final_rest,
                 infos: infos_rest,
                 results: results_rest,
-            };
-        }
-        parts
+            },
+        )
     }
 }
 
@@ -426,6 +491,33 @@ mod tests {
     }
 
     #[test]
+    fn the_caller_share_follows_the_waits_within_bounds() {
+        let mut share = CallerShare::default();
+        assert_eq!(share.get(64, 2), 32, "an equal part at first");
+        // 32 envs in 96 µs: 3 µs each. The caller waited for a worker: one more.
+        share.adjust(96_000, 100_000, 64, 2);
+        assert_eq!(share.get(64, 2), 33);
+        // The worker finished 2 µs early (less than an environment): unchanged.
+        share.adjust(99_000, 97_000, 64, 2);
+        assert_eq!(share.get(64, 2), 33);
+        // The worker idled 10 µs: one fewer.
+        share.adjust(99_000, 89_000, 64, 2);
+        assert_eq!(share.get(64, 2), 32);
+        // Bounds: every worker keeps an environment, and so does the caller.
+        let mut share = CallerShare { envs: 61 };
+        share.adjust(1_000, 2_000, 64, 4);
+        assert_eq!(share.get(64, 4), 61);
+        let mut share = CallerShare { envs: 1 };
+        share.adjust(3_000, 0, 64, 2);
+        assert_eq!(share.get(64, 2), 1);
+        // More threads than environments: the caller keeps one.
+        let mut share = CallerShare::default();
+        assert_eq!(share.get(8, 16), 1);
+        share.adjust(1_000, 2_000, 8, 16);
+        assert_eq!(share.get(8, 16), 1);
+    }
+
+    #[test]
     fn results_are_identical_on_one_and_two_threads() {
         let seeds: Vec<u64> = (0..16).collect();
         assert_eq!(
@@ -442,6 +534,11 @@ mod tests {
         let one = run(1, AutoReset::SameStep, &seeds, 120);
         assert_eq!(run(2, AutoReset::SameStep, &seeds, 120), one, "this thread's pool");
         assert_eq!(run(3, AutoReset::SameStep, &seeds, 120), one, "a pool of its own");
+        assert_eq!(
+            run(24, AutoReset::SameStep, &seeds, 120),
+            one,
+            "more threads than environments"
+        );
         assert_eq!(run(2, AutoReset::SameStep, &seeds, 120), one, "the shared pool again");
         assert!(CALLER_POOL.with(|cell| cell.borrow().as_ref().map(|(count, ..)| *count)) == Some(2));
         // Built here, stepped on another thread.
