@@ -11,7 +11,9 @@
 //! (two thread wake-ups per step, which cost a quarter of the 2-thread speed-up at 64
 //! environments). A thread can be a worker of one pool only, so the batches built on one thread
 //! with the same thread count share that pool, kept for the thread's life; a batch with another
-//! count, or stepped from another thread, is stepped by the pool's own workers.
+//! count, or stepped from another thread, is stepped by the pool's own workers. Between steps
+//! the workers wait a little before they sleep (`Pool`), and the calling thread's share of a
+//! step follows the workers' finish times (`CallerShare`).
 
 use crate::error::{EnvError, Result};
 use crate::info::StepInfo;
@@ -20,7 +22,7 @@ use crate::task::{Task, TaskConfig};
 use std::cell::RefCell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Below this many environments the batch steps on the calling thread.
 pub const PARALLEL_MIN_BATCH: usize = 8;
@@ -61,7 +63,7 @@ pub struct VecTask {
     /// Every task's info after the last step or reset, taken where it stepped ([`crate::info`]).
     infos: Vec<StepInfo>,
     autoreset: AutoReset,
-    pool: Arc<rayon::ThreadPool>,
+    pool: Arc<Pool>,
     caller_share: CallerShare,
     observation_size: usize,
 }
@@ -88,9 +90,10 @@ impl CallerShare {
 
     /// One environment more when the caller finished before the last worker, one fewer when
     /// the last worker finished more than one of the caller's environments before it (end times
-    /// in ns since the step started; a worker's share must keep at least one environment).
-    fn adjust(&mut self, caller_end_ns: u64, workers_end_ns: u64, n: usize, threads: usize) {
-        let per_env_ns = caller_end_ns / self.envs as u64;
+    /// in ns since the step started; `caller_own_ns` the time the caller spent on its own
+    /// environments; every thread keeps at least one environment).
+    fn adjust(&mut self, caller_end_ns: u64, caller_own_ns: u64, workers_end_ns: u64, n: usize, threads: usize) {
+        let per_env_ns = caller_own_ns / self.envs as u64;
         if workers_end_ns > caller_end_ns {
             self.envs = (self.envs + 1).min((n + 1).saturating_sub(threads).max(1));
         } else if caller_end_ns - workers_end_ns > per_env_ns && self.envs > 1 {
@@ -107,12 +110,58 @@ fn nanos_since(start: Instant) -> u64 {
 thread_local! {
     /// The pool this thread works in, with its thread count and the id of the process that made
     /// it (see the module docs).
-    static CALLER_POOL: RefCell<Option<(usize, u32, Arc<rayon::ThreadPool>)>> = const { RefCell::new(None) };
+    static CALLER_POOL: RefCell<Option<(usize, u32, Arc<Pool>)>> = const { RefCell::new(None) };
+}
+
+/// A rayon pool and the number of parallel steps started on it.
+///
+/// **Keeping the workers awake.** A rayon worker without work sleeps after a few microseconds,
+/// and waking it for the next step costs 5–10 µs on a 2-vCPU VM, which a training loop pays
+/// every step: between two steps Python builds the infos and runs the policy. So after a
+/// parallel step each other worker gets a job that waits, yielding its core to any thread that
+/// wants it, until the next step starts on the pool or [`KEEP_AWAKE`] has passed; the next
+/// step's part then finds the worker awake.
+struct Pool {
+    workers: rayon::ThreadPool,
+    steps_started: Arc<AtomicU64>,
+}
+
+/// How long a worker waits for the next step before it may sleep.
+const KEEP_AWAKE: Duration = Duration::from_micros(100);
+
+impl Pool {
+    fn new(workers: rayon::ThreadPool) -> Arc<Self> {
+        Arc::new(Self {
+            workers,
+            steps_started: Arc::new(AtomicU64::new(0)),
+        })
+    }
+
+    fn threads(&self) -> usize {
+        self.workers.current_num_threads()
+    }
+
+    /// Runs `step` in the pool as a new parallel step.
+    fn step<R: Send>(&self, step: impl FnOnce() -> R + Send) -> R {
+        self.steps_started.fetch_add(1, Ordering::Release);
+        let result = self.workers.install(step);
+        for _ in 1..self.threads() {
+            let steps_started = Arc::clone(&self.steps_started);
+            let seen = steps_started.load(Ordering::Acquire);
+            self.workers.spawn(move || {
+                let start = Instant::now();
+                while steps_started.load(Ordering::Acquire) == seen && start.elapsed() < KEEP_AWAKE {
+                    std::thread::yield_now();
+                }
+            });
+        }
+        result
+    }
 }
 
 /// A pool of `threads` threads (0 = one per core) for a batch built on this thread: the one this
 /// thread works in if the count matches or no pool has it yet, else a pool of its own workers.
-fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+fn pool(threads: usize) -> Result<Arc<Pool>> {
     let threads = if threads == 0 {
         std::thread::available_parallelism().map_or(1, usize::from)
     } else {
@@ -127,7 +176,7 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
-            .map(Arc::new)
+            .map(Pool::new)
             .map_err(error)
     };
     if threads == 1 {
@@ -145,7 +194,7 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
                     .num_threads(threads)
                     .use_current_thread()
                     .build()
-                    .map(Arc::new);
+                    .map(Pool::new);
                 match pool {
                     Ok(pool) => {
                         *slot = Some((threads, std::process::id(), Arc::clone(&pool)));
@@ -250,6 +299,15 @@ impl VecTask {
     /// Steps every environment with its row of `actions`, auto-resetting per [`AutoReset`].
     /// On an invalid action nothing is stepped and the error names the environment.
     pub fn step(&mut self, actions: &[f32], out: BatchOutput<'_>) -> Result<()> {
+        self.step_with(actions, out, || ())
+    }
+
+    /// [`step`](Self::step), running `meanwhile` on the calling thread while the other workers
+    /// step their environments (before the caller steps its own; first, if the batch steps on
+    /// one thread). Work that does not need the step's results, such as allocating the Python
+    /// objects of its `info`, then overlaps the stepping, and the caller's share of the batch
+    /// shrinks to make room for it ([`CallerShare`]). It does not run if the actions are invalid.
+    pub fn step_with(&mut self, actions: &[f32], out: BatchOutput<'_>, meanwhile: impl FnOnce() + Send) -> Result<()> {
         let (n_obs, n_act) = (self.observation_size, self.action_size());
         self.check_rows("actions", actions.len(), n_act)?;
         self.check_rows("observations", out.observations.len(), n_obs)?;
@@ -274,7 +332,7 @@ impl VecTask {
             }
         }
         let autoreset = self.autoreset;
-        let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.current_num_threads() > 1;
+        let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.threads() > 1;
         let step_task = |task: &mut Task,
                          final_task: &mut Option<Task>,
                          pending: &mut bool,
@@ -338,14 +396,14 @@ impl VecTask {
             // (dynamic splitting moved environments between the cores and lost a tenth of the
             // two-thread speed-up). Not a broadcast: that would wait for the building thread,
             // which may not be the one stepping.
-            let threads = self.pool.current_num_threads();
+            let threads = self.pool.threads();
             let caller_share = self.caller_share.get(n, threads);
             let mut parts = whole.split_first(caller_share, threads - 1, n_act, n_obs).into_iter();
             let first = parts.next();
             let start = Instant::now();
             let workers_end_ns = AtomicU64::new(0);
-            let mut caller_end_ns = 0;
-            self.pool.install(|| {
+            let (mut caller_end_ns, mut caller_own_ns) = (0, 0);
+            self.pool.step(|| {
                 rayon::scope(|scope| {
                     for part in parts {
                         let workers_end_ns = &workers_end_ns;
@@ -354,15 +412,20 @@ impl VecTask {
                             workers_end_ns.fetch_max(nanos_since(start), Ordering::Relaxed);
                         });
                     }
+                    meanwhile();
+                    let own_start_ns = nanos_since(start);
                     if let Some(first) = first {
                         step_range(first);
                     }
                     caller_end_ns = nanos_since(start);
+                    caller_own_ns = caller_end_ns - own_start_ns;
                 })
             });
+            let workers_end_ns = workers_end_ns.into_inner();
             self.caller_share
-                .adjust(caller_end_ns, workers_end_ns.into_inner(), n, threads);
+                .adjust(caller_end_ns, caller_own_ns, workers_end_ns, n, threads);
         } else {
+            meanwhile();
             step_range(whole);
         }
         for (i, result) in results.into_iter().enumerate() {
@@ -495,25 +558,31 @@ mod tests {
         let mut share = CallerShare::default();
         assert_eq!(share.get(64, 2), 32, "an equal part at first");
         // 32 envs in 96 µs: 3 µs each. The caller waited for a worker: one more.
-        share.adjust(96_000, 100_000, 64, 2);
+        share.adjust(96_000, 96_000, 100_000, 64, 2);
         assert_eq!(share.get(64, 2), 33);
         // The worker finished 2 µs early (less than an environment): unchanged.
-        share.adjust(99_000, 97_000, 64, 2);
+        share.adjust(99_000, 99_000, 97_000, 64, 2);
         assert_eq!(share.get(64, 2), 33);
         // The worker idled 10 µs: one fewer.
-        share.adjust(99_000, 89_000, 64, 2);
+        share.adjust(99_000, 99_000, 89_000, 64, 2);
+        assert_eq!(share.get(64, 2), 32);
+        // The caller spent 40 µs of 100 on other work (2 µs per environment) and waited: one more.
+        share.adjust(100_000, 60_000, 101_000, 64, 2);
+        assert_eq!(share.get(64, 2), 33);
+        // ... and the worker idled 3 µs, more than one of the caller's environments: one fewer.
+        share.adjust(100_000, 60_000, 97_000, 64, 2);
         assert_eq!(share.get(64, 2), 32);
         // Bounds: every worker keeps an environment, and so does the caller.
         let mut share = CallerShare { envs: 61 };
-        share.adjust(1_000, 2_000, 64, 4);
+        share.adjust(1_000, 1_000, 2_000, 64, 4);
         assert_eq!(share.get(64, 4), 61);
         let mut share = CallerShare { envs: 1 };
-        share.adjust(3_000, 0, 64, 2);
+        share.adjust(3_000, 3_000, 0, 64, 2);
         assert_eq!(share.get(64, 2), 1);
         // More threads than environments: the caller keeps one.
         let mut share = CallerShare::default();
         assert_eq!(share.get(8, 16), 1);
-        share.adjust(1_000, 2_000, 8, 16);
+        share.adjust(1_000, 1_000, 2_000, 8, 16);
         assert_eq!(share.get(8, 16), 1);
     }
 

@@ -8,7 +8,8 @@
 //! `energy` ([`ENERGY`]), `reward_terms` ([`REWARD_TERMS`]) and `safety_events`
 //! ([`SAFETY_EVENTS`]).
 
-use numpy::PyArray1;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyString};
@@ -35,9 +36,6 @@ impl Names {
         Self { keys, masks }
     }
 }
-
-/// The numbers of one group in a record.
-type Numbers = fn(&StepInfo) -> &[f64];
 
 struct Keys {
     state: Names,
@@ -120,40 +118,103 @@ impl BatchTemplate {
     }
 }
 
+/// The numbers of one group of a record.
+type Numbers = fn(&StepInfo) -> &[f64];
+
+/// The Python objects of a batch's infos before their values: the dicts, copied from a
+/// [`BatchTemplate`], holding arrays that are rows of two tables (the numbers and the flags) and
+/// the seeds. Making them needs only the batch size, so a vector step makes them while the
+/// workers step ([`valveless_env::vector::VecTask::step_with`]) and fills them afterwards.
+pub struct BatchFrame {
+    dict: Py<PyDict>,
+    /// [`STATE`], [`ENERGY`], [`REWARD_TERMS`] rows, one column per environment.
+    numbers: Py<PyArray2<f64>>,
+    /// [`SAFETY_EVENTS`] rows.
+    flags: Py<PyArray2<bool>>,
+    seeds: Py<PyArray1<u64>>,
+}
+
+impl BatchFrame {
+    /// The frame of a batch of `num_envs` environments.
+    pub fn new(py: Python<'_>, template: &BatchTemplate, num_envs: usize) -> PyResult<Self> {
+        let k = keys(py);
+        let rows = STATE.len() + ENERGY.len() + REWARD_TERMS.len();
+        let numbers = PyArray2::<f64>::zeros(py, [rows, num_envs], false);
+        let flags = PyArray2::<bool>::zeros(py, [SAFETY_EVENTS.len(), num_envs], false);
+        let seeds = PyArray1::<u64>::zeros(py, num_envs, false);
+        // Sets each key of `names` to the next row of `table`.
+        let rows_of = |d: &Bound<'_, PyDict>, names: &Names, table: &Bound<'_, PyAny>, first: usize| {
+            for (i, key) in names.keys.iter().enumerate() {
+                d.set_item(key.bind(py), table.get_item(first + i)?)?;
+            }
+            PyResult::Ok(first + names.keys.len())
+        };
+        let top = template.top.bind(py).copy()?;
+        let mut row = rows_of(&top, &k.state, numbers.as_any(), 0)?;
+        let g = &k.groups.keys;
+        top.set_item(g[0].bind(py), &seeds)?;
+        for (template, names, key) in [
+            (&template.energy, &k.energy, &g[1]),
+            (&template.reward_terms, &k.reward_terms, &g[2]),
+        ] {
+            let d = template.bind(py).copy()?;
+            row = rows_of(&d, names, numbers.as_any(), row)?;
+            top.set_item(key.bind(py), d)?;
+        }
+        let events = template.safety_events.bind(py).copy()?;
+        rows_of(&events, &k.safety_events, flags.as_any(), 0)?;
+        top.set_item(g[3].bind(py), events)?;
+        Ok(Self {
+            dict: top.unbind(),
+            numbers: numbers.unbind(),
+            flags: flags.unbind(),
+            seeds: seeds.unbind(),
+        })
+    }
+
+    /// The infos with the values of `infos` (one record per environment, as many as the frame
+    /// was made for).
+    pub fn fill<'py>(self, py: Python<'py>, infos: &[StepInfo]) -> PyResult<Bound<'py, PyDict>> {
+        let n = infos.len();
+        let mut numbers = self.numbers.bind(py).try_readwrite()?;
+        let mut flags = self.flags.bind(py).try_readwrite()?;
+        let mut seeds = self.seeds.bind(py).try_readwrite()?;
+        let unexpected = |_| PyRuntimeError::new_err("info arrays are not contiguous");
+        let numbers = numbers.as_slice_mut().map_err(unexpected)?;
+        let flags = flags.as_slice_mut().map_err(unexpected)?;
+        let seeds = seeds.as_slice_mut().map_err(unexpected)?;
+        if numbers.len() != n * (STATE.len() + ENERGY.len() + REWARD_TERMS.len()) || seeds.len() != n {
+            return Err(PyRuntimeError::new_err("info frame made for another batch size"));
+        }
+        // Row by row: each row is written in order from records that stay in the L1 cache.
+        let mut rows = numbers.chunks_exact_mut(n);
+        let groups: [(usize, Numbers); 3] = [
+            (STATE.len(), |info| &info.state),
+            (ENERGY.len(), |info| &info.energy),
+            (REWARD_TERMS.len(), |info| &info.reward_terms),
+        ];
+        for (len, values) in groups {
+            for (j, row) in (0..len).zip(&mut rows) {
+                for (slot, info) in row.iter_mut().zip(infos) {
+                    *slot = values(info)[j];
+                }
+            }
+        }
+        for (j, row) in flags.chunks_exact_mut(n).enumerate() {
+            for (slot, info) in row.iter_mut().zip(infos) {
+                *slot = info.safety_events[j];
+            }
+        }
+        for (slot, info) in seeds.iter_mut().zip(infos) {
+            *slot = info.episode_seed;
+        }
+        Ok(self.dict.into_bound(py))
+    }
+}
+
 /// The infos of a batch in gymnasium's vector format: every key maps to an array with one entry
 /// per environment, paired (if `template` has masks) with a boolean array `_key` saying which
 /// environments report it — all of them, so every key shares one read-only all-true mask.
 pub fn batch<'py>(py: Python<'py>, infos: &[StepInfo], template: &BatchTemplate) -> PyResult<Bound<'py, PyDict>> {
-    let k = keys(py);
-    let mut column = Vec::with_capacity(infos.len());
-    // Sets each entry of `names` to the array of its values over the batch.
-    let mut fill = |d: &Bound<'py, PyDict>, names: &Names, get: Numbers| -> PyResult<()> {
-        for (i, key) in names.keys.iter().enumerate() {
-            column.clear();
-            column.extend(infos.iter().map(|info| get(info)[i]));
-            d.set_item(key.bind(py), PyArray1::from_slice(py, &column))?;
-        }
-        Ok(())
-    };
-    let top = template.top.bind(py).copy()?;
-    fill(&top, &k.state, |info| &info.state)?;
-    let g = &k.groups.keys;
-    let seeds: Vec<u64> = infos.iter().map(|info| info.episode_seed).collect();
-    top.set_item(g[0].bind(py), PyArray1::from_vec(py, seeds))?;
-    let groups: [(&Py<PyDict>, &Names, Numbers); 2] = [
-        (&template.energy, &k.energy, |info| &info.energy),
-        (&template.reward_terms, &k.reward_terms, |info| &info.reward_terms),
-    ];
-    for ((template, names, get), key) in groups.into_iter().zip(&g[1..]) {
-        let d = template.bind(py).copy()?;
-        fill(&d, names, get)?;
-        top.set_item(key.bind(py), d)?;
-    }
-    let events = template.safety_events.bind(py).copy()?;
-    for (i, key) in k.safety_events.keys.iter().enumerate() {
-        let flags: Vec<bool> = infos.iter().map(|info| info.safety_events[i]).collect();
-        events.set_item(key.bind(py), PyArray1::from_vec(py, flags))?;
-    }
-    top.set_item(g[3].bind(py), events)?;
-    Ok(top)
+    BatchFrame::new(py, template, infos.len())?.fill(py, infos)
 }

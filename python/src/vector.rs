@@ -18,7 +18,7 @@ use numpy::{
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use valveless_env::EnvError;
 use valveless_env::info::StepInfo;
 use valveless_env::task::ObservationField;
@@ -36,7 +36,7 @@ pub struct PyVecTask {
     num_threads: usize,
     pid: u32,
     /// The dicts `info` copies, without and with masks (made at the first call).
-    info_templates: [OnceLock<info::BatchTemplate>; 2],
+    info_templates: [OnceLock<Arc<info::BatchTemplate>>; 2],
 }
 
 /// The step outputs as owned buffers (filled without the GIL).
@@ -72,17 +72,94 @@ impl PyVecTask {
         Ok(())
     }
 
-    /// Steps the batch into the given slices, without the GIL.
-    fn step_slices(&mut self, py: Python<'_>, actions: &[f32], out: BatchOutput<'_>) -> PyResult<()> {
+    /// Steps the batch into the given slices, without the GIL, running `meanwhile` on this
+    /// thread while the other workers step ([`VecTask::step_with`]).
+    fn step_slices(
+        &mut self,
+        py: Python<'_>,
+        actions: &[f32],
+        out: BatchOutput<'_>,
+        meanwhile: impl FnOnce() + Send,
+    ) -> PyResult<()> {
         self.check_process()?;
         let inner = &mut self.inner;
-        let outcome = py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| inner.step(actions, out))));
+        let outcome = py.detach(|| {
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                inner.step_with(actions, out, meanwhile)
+            }))
+        });
         guard(|| match outcome {
             Ok(result) => result,
             Err(payload) => std::panic::resume_unwind(payload),
         })
     }
+
+    /// The template of the batch's infos, with or without masks (made at the first call).
+    fn info_template(&self, py: Python<'_>, masks: bool) -> PyResult<Arc<info::BatchTemplate>> {
+        let template = &self.info_templates[usize::from(masks)];
+        if let Some(t) = template.get() {
+            return Ok(Arc::clone(t));
+        }
+        let made = Arc::new(info::BatchTemplate::new(py, self.inner.num_envs(), masks)?);
+        Ok(Arc::clone(template.get_or_init(|| made)))
+    }
+
+    /// `step` with fresh output arrays, running `meanwhile` while the other workers step.
+    fn step_arrays<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'_, f32>,
+        meanwhile: impl FnOnce() + Send,
+    ) -> PyResult<StepArrays<'py>> {
+        let (n, o, a) = (
+            self.inner.num_envs(),
+            self.inner.observation_size(),
+            self.inner.action_size(),
+        );
+        self.check_shape("actions", actions.shape(), &[n, a])?;
+        let actions = actions_of(&actions);
+        let mut out = Outputs {
+            observations: vec![0.0; n * o],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_observations: vec![0.0; n * o],
+        };
+        self.step_slices(
+            py,
+            &actions,
+            BatchOutput {
+                observations: &mut out.observations,
+                rewards: &mut out.rewards,
+                terminated: &mut out.terminated,
+                truncated: &mut out.truncated,
+                final_observations: &mut out.final_observations,
+            },
+            meanwhile,
+        )?;
+        let matrix = |v: Vec<f32>| {
+            Array2::from_shape_vec((n, o), v)
+                .expect("n × o entries")
+                .into_pyarray(py)
+        };
+        Ok((
+            matrix(out.observations),
+            PyArray1::from_vec(py, out.rewards),
+            PyArray1::from_vec(py, out.terminated),
+            PyArray1::from_vec(py, out.truncated),
+            matrix(out.final_observations),
+        ))
+    }
 }
+
+/// `(observations, rewards, terminated, truncated, final_observations)` of a step.
+type StepArrays<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray2<f32>>,
+);
 
 fn actions_of(actions: &PyReadonlyArray2<'_, f32>) -> Vec<f32> {
     match actions.as_slice() {
@@ -165,55 +242,40 @@ impl PyVecTask {
     /// returns `(observations, rewards, terminated, truncated, final_observations)` as new
     /// arrays. `final_observations` rows are meaningful only where an episode ended in this step
     /// in same-step mode (zeros elsewhere).
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'_, f32>) -> PyResult<StepArrays<'py>> {
+        self.step_arrays(py, actions, || ())
+    }
+
+    /// `step`, returning the infos after the step as a sixth element (as `info(masks)` would).
+    /// Faster than `step` then `info`: the info's arrays and dicts are made while the other
+    /// workers step.
+    #[pyo3(signature = (actions, masks=true))]
     #[allow(clippy::type_complexity)]
-    fn step<'py>(
+    fn step_with_info<'py>(
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray2<'_, f32>,
+        masks: bool,
     ) -> PyResult<(
         Bound<'py, PyArray2<f32>>,
         Bound<'py, PyArray1<f64>>,
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyArray1<bool>>,
         Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyDict>,
     )> {
-        let (n, o, a) = (
-            self.inner.num_envs(),
-            self.inner.observation_size(),
-            self.inner.action_size(),
-        );
-        self.check_shape("actions", actions.shape(), &[n, a])?;
-        let actions = actions_of(&actions);
-        let mut out = Outputs {
-            observations: vec![0.0; n * o],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_observations: vec![0.0; n * o],
+        let template = self.info_template(py, masks)?;
+        let n = self.inner.num_envs();
+        let mut frame = None;
+        let (obs, rewards, terminated, truncated, final_obs) = self.step_arrays(py, actions, || {
+            frame = Some(Python::attach(|py| info::BatchFrame::new(py, &template, n)));
+        })?;
+        let frame = match frame {
+            Some(frame) => frame?,
+            None => info::BatchFrame::new(py, &template, n)?,
         };
-        self.step_slices(
-            py,
-            &actions,
-            BatchOutput {
-                observations: &mut out.observations,
-                rewards: &mut out.rewards,
-                terminated: &mut out.terminated,
-                truncated: &mut out.truncated,
-                final_observations: &mut out.final_observations,
-            },
-        )?;
-        let matrix = |v: Vec<f32>| {
-            Array2::from_shape_vec((n, o), v)
-                .expect("n × o entries")
-                .into_pyarray(py)
-        };
-        Ok((
-            matrix(out.observations),
-            PyArray1::from_vec(py, out.rewards),
-            PyArray1::from_vec(py, out.terminated),
-            PyArray1::from_vec(py, out.truncated),
-            matrix(out.final_observations),
-        ))
+        let infos = guard_py(|| frame.fill(py, self.inner.infos()))?;
+        Ok((obs, rewards, terminated, truncated, final_obs, infos))
     }
 
     /// `step` writing into preallocated C-contiguous arrays (no allocation per step):
@@ -254,22 +316,15 @@ impl PyVecTask {
                 .as_slice_mut()
                 .map_err(|_| contiguous("final_observations"))?,
         };
-        self.step_slices(py, &actions, out)
+        self.step_slices(py, &actions, out, || ())
     }
 
     /// Infos of every environment in gymnasium's vector format (arrays with one entry per
     /// environment; with `masks`, each key paired with an all-true `_key` array).
     #[pyo3(signature = (masks=true))]
     fn info<'py>(&self, py: Python<'py>, masks: bool) -> PyResult<Bound<'py, PyDict>> {
-        let template = &self.info_templates[usize::from(masks)];
-        let template = match template.get() {
-            Some(t) => t,
-            None => {
-                let made = info::BatchTemplate::new(py, self.inner.num_envs(), masks)?;
-                template.get_or_init(|| made)
-            }
-        };
-        guard_py(|| info::batch(py, self.inner.infos(), template))
+        let template = self.info_template(py, masks)?;
+        guard_py(|| info::batch(py, self.inner.infos(), &template))
     }
 
     /// In same-step mode: the `info` of environment `index`'s episode as it ended in the last

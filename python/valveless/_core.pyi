@@ -62,7 +62,7 @@ class Task:
         """``step`` + ``observe`` (+ ``info``) in one call."""
     def info(self) -> Info:
         """``time_s``, true state, reference, ``episode_seed``, and the dicts ``energy`` [J],
-        ``reward_terms`` and ``safety_events`` (see ``python/src/info.rs``)."""
+        ``reward_terms`` and ``safety_events`` (see ``env/src/info.rs``)."""
     def episode(self) -> dict[str, Any]:
         """The drawn episode: seed, true ``params``, ``nominal`` params, reference, schedules."""
     @property
@@ -128,6 +128,18 @@ class VecTask:
         final_observations: npt.NDArray[np.float32],
     ) -> None:
         """``step`` into preallocated C-contiguous arrays."""
+    def step_with_info(
+        self, actions: npt.NDArray[np.float32], masks: bool = True
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float64],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        Info,
+    ]:
+        """``step`` with ``info(masks)`` after it as a sixth element; the info's arrays are made
+        while the other workers step (faster than ``step`` then ``info``)."""
     def info(self, masks: bool = True) -> Info:
         """Infos in gymnasium's vector format (arrays, with ``_key`` masks if ``masks``)."""
     def final_info(self, index: int) -> dict[str, Any] | None: ...

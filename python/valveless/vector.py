@@ -200,8 +200,11 @@ class SingleRodVectorEnv(VectorEnv):
                 f"invalid input `actions`: shape {a.shape}, expected {self._action_shape} "
                 "(num_envs, action size)"
             )
-        obs, rewards, terminated, truncated, final_obs = self._core.step(a)
-        infos = self._infos()
+        if self.include_info:
+            obs, rewards, terminated, truncated, final_obs, infos = self._core.step_with_info(a)
+        else:
+            obs, rewards, terminated, truncated, final_obs = self._core.step(a)
+            infos = {}
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             ended = terminated | truncated
             if ended.any():
