@@ -239,6 +239,45 @@ def test_core_vector_buffers_are_checked_and_step_into_writes_in_place():
         VecTask(seeds=[])
 
 
+def same_info(a, b):
+    """Vector infos equal key by key, masks and dtypes included."""
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, dict):
+            same_info(value, b[key])
+        else:
+            assert value.dtype == b[key].dtype, key
+            np.testing.assert_array_equal(value, b[key], err_msg=key)
+
+
+@pytest.mark.parametrize("num_envs, threads", [(2, 1), (2 * PARALLEL_MIN_BATCH, 2)])
+def test_step_with_info_equals_step_then_info_and_its_infos_stay_put(num_envs, threads):
+    """The infos that ``step_with_info`` makes while the workers step hold the values that
+    ``info()`` reads after ``step``, in their own arrays: a later step leaves them as they were."""
+    seeds = list(range(num_envs))
+    a = VecTask(short_scenario(1.0), seeds=seeds, autoreset="same-step", num_threads=threads)
+    b = VecTask(short_scenario(1.0), seeds=seeds, autoreset="same-step", num_threads=threads)
+    a.reset(seeds)
+    b.reset(seeds)
+    kept = []
+    ends = 0
+    for step in range(120):
+        actions = actions_for(step, num_envs)
+        masks = step % 3 != 0
+        *outputs, infos = a.step_with_info(actions, masks)
+        expected = b.step(actions)
+        for x, y in zip(outputs, expected, strict=True):
+            np.testing.assert_array_equal(x, y)
+        same_info(infos, b.info(masks))
+        assert ("_position_m" in infos) == masks
+        ends += int(expected[2].sum() + expected[3].sum())
+        kept.append((infos, {k: np.array(v) for k, v in flat(infos).items()}))
+    assert ends > 0, "the rollout must cross episode ends"
+    for infos, values in kept:
+        for key, value in flat(infos).items():
+            np.testing.assert_array_equal(value, values[key], err_msg=key)
+
+
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
 def test_a_batch_built_before_fork_raises_in_the_child_and_a_new_one_steps():
     n = PARALLEL_MIN_BATCH
