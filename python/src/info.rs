@@ -12,7 +12,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyDict, PyIterator, PyString};
 use valveless_env::info::{ENERGY, REWARD_TERMS, SAFETY_EVENTS, STATE, StepInfo};
 
 /// Keys of one group with their `_`-prefixed mask keys, made once as Python strings (building a
@@ -142,15 +142,20 @@ impl BatchFrame {
         let numbers = PyArray2::<f64>::zeros(py, [rows, num_envs], false);
         let flags = PyArray2::<bool>::zeros(py, [SAFETY_EVENTS.len(), num_envs], false);
         let seeds = PyArray1::<u64>::zeros(py, num_envs, false);
-        // Sets each key of `names` to the next row of `table`.
-        let rows_of = |d: &Bound<'_, PyDict>, names: &Names, table: &Bound<'_, PyAny>, first: usize| {
-            for (i, key) in names.keys.iter().enumerate() {
-                d.set_item(key.bind(py), table.get_item(first + i)?)?;
+        // Sets each key of `names` to the next row of `table` (iterating a 2-d array makes its
+        // row views faster than indexing it row by row).
+        let rows_of = |d: &Bound<'_, PyDict>, names: &Names, table: &mut Bound<'_, PyIterator>| {
+            for key in &names.keys {
+                let row = table
+                    .next()
+                    .ok_or_else(|| PyRuntimeError::new_err("info table has too few rows"))??;
+                d.set_item(key.bind(py), row)?;
             }
-            PyResult::Ok(first + names.keys.len())
+            PyResult::Ok(())
         };
+        let mut number_rows = numbers.try_iter()?;
         let top = template.top.bind(py).copy()?;
-        let mut row = rows_of(&top, &k.state, numbers.as_any(), 0)?;
+        rows_of(&top, &k.state, &mut number_rows)?;
         let g = &k.groups.keys;
         top.set_item(g[0].bind(py), &seeds)?;
         for (template, names, key) in [
@@ -158,11 +163,11 @@ impl BatchFrame {
             (&template.reward_terms, &k.reward_terms, &g[2]),
         ] {
             let d = template.bind(py).copy()?;
-            row = rows_of(&d, names, numbers.as_any(), row)?;
+            rows_of(&d, names, &mut number_rows)?;
             top.set_item(key.bind(py), d)?;
         }
         let events = template.safety_events.bind(py).copy()?;
-        rows_of(&events, &k.safety_events, flags.as_any(), 0)?;
+        rows_of(&events, &k.safety_events, &mut flags.try_iter()?)?;
         top.set_item(g[3].bind(py), events)?;
         Ok(Self {
             dict: top.unbind(),
