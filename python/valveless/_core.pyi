@@ -33,6 +33,14 @@ class ResetNeeded(RuntimeError):
 
 ScenarioInput = str | os.PathLike[str] | dict[str, Any]
 Info = dict[str, Any]
+#: ``(obs, rewards, terminated, truncated, final_obs)`` of a :meth:`VecTask.step`.
+BatchStep = tuple[
+    npt.NDArray[np.float32],
+    npt.NDArray[np.float64],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.float32],
+]
 
 def preset_names() -> list[str]: ...
 def scenario_names() -> list[str]: ...
@@ -107,15 +115,7 @@ class VecTask:
     def reset(self, seeds: list[int] | None = None) -> npt.NDArray[np.float32]:
         """Resets every environment; returns observations ``(num_envs, observation_size)``."""
     def observe(self) -> npt.NDArray[np.float32]: ...
-    def step(
-        self, actions: npt.NDArray[np.float32]
-    ) -> tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.float64],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.float32],
-    ]:
+    def step(self, actions: npt.NDArray[np.float32]) -> BatchStep:
         """``actions`` ``(num_envs, action_size)`` → ``(obs, rewards, terminated, truncated,
         final_obs)``; ``final_obs`` rows only meaningful where an episode ended (same-step)."""
     def step_into(
