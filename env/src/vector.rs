@@ -113,17 +113,26 @@ thread_local! {
     static CALLER_POOL: RefCell<Option<(usize, u32, Arc<Pool>)>> = const { RefCell::new(None) };
 }
 
-/// A rayon pool and the number of parallel steps started on it.
+/// A rayon pool, the number of parallel steps started on it and how soon one follows another.
 ///
 /// **Keeping the workers awake.** A rayon worker without work sleeps after a few microseconds,
-/// and waking it for the next step costs 5–10 µs on a 2-vCPU VM, which a training loop pays
-/// every step: between two steps Python builds the infos and runs the policy. So after a
-/// parallel step each other worker gets a job that waits, yielding its core to any thread that
-/// wants it, until the next step starts on the pool or [`KEEP_AWAKE`] has passed; the next
-/// step's part then finds the worker awake.
+/// and waking it for the next step costs 5–10 µs on a 2-vCPU VM, which a loop that steps again
+/// soon pays every step (`make_vec` with its infos: 10–20 µs of Python between two steps). So
+/// while steps follow each other within [`KEEP_AWAKE`]/2 on average, each other worker gets a job
+/// after a step that waits, yielding its core to any thread that wants it, until the next step
+/// starts on the pool or `KEEP_AWAKE` has passed; the next step's part then finds the worker
+/// awake. Between steps further apart (a policy's forward pass in a training loop) the workers
+/// sleep as before: the wake-up is then a small part of the gap, and a waiting worker would
+/// only compete with the policy's threads.
 struct Pool {
     workers: rayon::ThreadPool,
     steps_started: Arc<AtomicU64>,
+    /// Time origin of the two fields below.
+    created: Instant,
+    /// When the last step ended [ns since `created`], 0 before the first.
+    last_end_ns: AtomicU64,
+    /// Moving average of the time between the end of a step and the start of the next [ns].
+    mean_gap_ns: AtomicU64,
 }
 
 /// How long a worker waits for the next step before it may sleep.
@@ -134,6 +143,9 @@ impl Pool {
         Arc::new(Self {
             workers,
             steps_started: Arc::new(AtomicU64::new(0)),
+            created: Instant::now(),
+            last_end_ns: AtomicU64::new(0),
+            mean_gap_ns: AtomicU64::new(0),
         })
     }
 
@@ -144,19 +156,42 @@ impl Pool {
     /// Runs `step` in the pool as a new parallel step.
     fn step<R: Send>(&self, step: impl FnOnce() -> R + Send) -> R {
         self.steps_started.fetch_add(1, Ordering::Release);
+        let last_end_ns = self.last_end_ns.load(Ordering::Relaxed);
+        if last_end_ns != 0 {
+            let gap_ns = nanos_since(self.created).saturating_sub(last_end_ns);
+            let mean_ns = self.mean_gap_ns.load(Ordering::Relaxed);
+            self.mean_gap_ns
+                .store(mean_gap_after(mean_ns, gap_ns), Ordering::Relaxed);
+        }
         let result = self.workers.install(step);
-        for _ in 1..self.threads() {
-            let steps_started = Arc::clone(&self.steps_started);
-            let seen = steps_started.load(Ordering::Acquire);
-            self.workers.spawn(move || {
-                let start = Instant::now();
-                while steps_started.load(Ordering::Acquire) == seen && start.elapsed() < KEEP_AWAKE {
-                    std::thread::yield_now();
-                }
-            });
+        self.last_end_ns
+            .store(nanos_since(self.created).max(1), Ordering::Relaxed);
+        if keeps_awake(self.mean_gap_ns.load(Ordering::Relaxed)) {
+            for _ in 1..self.threads() {
+                let steps_started = Arc::clone(&self.steps_started);
+                let seen = steps_started.load(Ordering::Acquire);
+                self.workers.spawn(move || {
+                    let start = Instant::now();
+                    while steps_started.load(Ordering::Acquire) == seen && start.elapsed() < KEEP_AWAKE {
+                        std::thread::yield_now();
+                    }
+                });
+            }
         }
         result
     }
+}
+
+/// The moving average of the gaps between steps [ns] after one more gap (weight ¼; gaps count at
+/// most 10 ms, so that a long pause is forgotten within 20 steps).
+fn mean_gap_after(mean_ns: u64, gap_ns: u64) -> u64 {
+    (3 * mean_ns + gap_ns.min(10_000_000)) / 4
+}
+
+/// Whether steps that follow each other `mean_gap_ns` apart on average come soon enough for the
+/// workers to wait for the next one.
+fn keeps_awake(mean_gap_ns: u64) -> bool {
+    u128::from(mean_gap_ns) < KEEP_AWAKE.as_nanos() / 2
 }
 
 /// A pool of `threads` threads (0 = one per core) for a batch built on this thread: the one this
@@ -551,6 +586,27 @@ mod tests {
     /// Every output row of `steps` periods of a new batch (see [`rollout`]).
     fn run(threads: usize, autoreset: AutoReset, seeds: &[u64], steps: usize) -> Vec<Row> {
         rollout(&mut batch(threads, autoreset, seeds), steps)
+    }
+
+    #[test]
+    fn workers_wait_between_steps_only_while_steps_come_soon() {
+        let mut mean = 0;
+        assert!(keeps_awake(mean), "from the first step");
+        // `make_vec` with infos: about 15 µs between steps.
+        for _ in 0..20 {
+            mean = mean_gap_after(mean, 15_000);
+        }
+        assert!(keeps_awake(mean));
+        // A training loop: about 1 ms of policy between steps. One such gap switches it off.
+        mean = mean_gap_after(mean, 1_000_000);
+        assert!(!keeps_awake(mean));
+        // A pause of an hour counts as 10 ms: a tight loop afterwards waits again within 20 steps.
+        mean = mean_gap_after(mean, 3_600_000_000_000);
+        let steps = (1..=20).find(|_| {
+            mean = mean_gap_after(mean, 15_000);
+            keeps_awake(mean)
+        });
+        assert!(steps.is_some(), "mean gap {mean} ns");
     }
 
     #[test]
