@@ -332,7 +332,8 @@ impl VecTask {
     }
 
     /// Steps every environment with its row of `actions`, auto-resetting per [`AutoReset`].
-    /// On an invalid action nothing is stepped and the error names the environment.
+    /// On an invalid action (a NaN or infinite entry) nothing is stepped and the error names the
+    /// environment.
     pub fn step(&mut self, actions: &[f32], out: BatchOutput<'_>) -> Result<()> {
         self.step_with(actions, out, || ())
     }
@@ -354,17 +355,15 @@ impl VecTask {
         ] {
             self.check_rows(name, len, 1)?;
         }
-        for (i, (task, row)) in self.tasks.iter().zip(actions.chunks(n_act)).enumerate() {
-            if let Err(e) = task.command(row) {
-                return Err(EnvError::InvalidInput {
-                    field: "actions",
-                    value: i as f64,
-                    reason: match e {
-                        EnvError::InvalidInput { reason, .. } => reason,
-                        _ => "invalid action",
-                    },
-                });
-            }
+        // The rows have the action size (checked above), so an action is valid when its entries
+        // are finite (`Task::command`); checked here without reading the tasks, which the other
+        // cores stepped last.
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError::InvalidInput {
+                field: "actions",
+                value: (k / n_act) as f64,
+                reason: "actions must be finite",
+            });
         }
         let autoreset = self.autoreset;
         let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.threads() > 1;
@@ -755,5 +754,37 @@ mod tests {
         let e = v.reset(None, &mut obs).unwrap_err().to_string();
         assert!(e.contains("observations"), "{e}");
         assert!(VecTask::new(&scenario, TaskConfig::default(), &[], AutoReset::SameStep, 1).is_err());
+    }
+
+    /// A NaN or infinite action entry names its environment, and no environment steps.
+    #[test]
+    fn a_non_finite_action_is_an_error_naming_the_environment_and_steps_nothing() {
+        let seeds: Vec<u64> = (0..16).collect();
+        let mut v = batch(2, AutoReset::NextStep, &seeds);
+        rollout(&mut v, 3);
+        let before: Vec<StepInfo> = v.infos().to_vec();
+        let times = |v: &VecTask| -> Vec<f64> { v.tasks().iter().map(|t| t.env().plant().time_s()).collect() };
+        let times_before = times(&v);
+        let (n, o) = (v.num_envs(), v.observation_size());
+        let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
+        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        for (env, bad) in [(11, f32::NAN), (0, f32::INFINITY), (15, f32::NEG_INFINITY)] {
+            let mut actions = vec![0.2; n];
+            actions[env] = bad;
+            let out = BatchOutput {
+                observations: &mut obs,
+                rewards: &mut r,
+                terminated: &mut te,
+                truncated: &mut tr,
+                final_observations: &mut fin,
+            };
+            let e = v.step(&actions, out).unwrap_err();
+            assert!(
+                matches!(e, EnvError::InvalidInput { field: "actions", value, reason: "actions must be finite" } if value == env as f64),
+                "{e:?}"
+            );
+            assert_eq!(v.infos(), &before[..], "nothing stepped");
+            assert_eq!(times(&v), times_before, "nothing stepped");
+        }
     }
 }
