@@ -559,30 +559,35 @@ mod tests {
         v
     }
 
-    /// Steps `v` `steps` periods with a fixed action pattern and returns every output row.
-    fn rollout(v: &mut VecTask, steps: usize) -> Vec<Row> {
+    /// Steps `v` once with `actions`; the output rows.
+    fn step_once(v: &mut VecTask, actions: &[f32]) -> Result<Vec<Row>> {
         let (n, o) = (v.num_envs(), v.observation_size());
         let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
         let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
-        let mut rows = Vec::new();
-        for k in 0..steps {
-            let actions: Vec<f32> = (0..n).map(|i| (0.37 * (k + i) as f32).sin()).collect();
-            let out = BatchOutput {
-                observations: &mut obs,
-                rewards: &mut r,
-                terminated: &mut te,
-                truncated: &mut tr,
-                final_observations: &mut fin,
-            };
-            v.step(&actions, out).unwrap();
-            for i in 0..n {
-                rows.push((obs[i * o..(i + 1) * o].to_vec(), r[i], te[i], tr[i]));
-            }
-        }
-        rows
+        let out = BatchOutput {
+            observations: &mut obs,
+            rewards: &mut r,
+            terminated: &mut te,
+            truncated: &mut tr,
+            final_observations: &mut fin,
+        };
+        v.step(actions, out)?;
+        Ok((0..n)
+            .map(|i| (obs[i * o..(i + 1) * o].to_vec(), r[i], te[i], tr[i]))
+            .collect())
     }
 
-    /// Every output row of `steps` periods of a new batch (see [`rollout`]).
+    /// Steps `v` `steps` periods with a fixed action pattern and returns every output row.
+    fn rollout(v: &mut VecTask, steps: usize) -> Vec<Row> {
+        let n = v.num_envs();
+        (0..steps)
+            .flat_map(|k| {
+                let actions: Vec<f32> = (0..n).map(|i| (0.37 * (k + i) as f32).sin()).collect();
+                step_once(v, &actions).unwrap()
+            })
+            .collect()
+    }
+
     fn run(threads: usize, autoreset: AutoReset, seeds: &[u64], steps: usize) -> Vec<Row> {
         rollout(&mut batch(threads, autoreset, seeds), steps)
     }
@@ -720,20 +725,11 @@ mod tests {
         // final task carries that event and the period it ended at; the task itself restarted.
         let scenario = Scenario::builtin("randomized").unwrap();
         let mut v = VecTask::new(&scenario, TaskConfig::default(), &[1, 2], AutoReset::SameStep, 1).unwrap();
-        let (n, o) = (v.num_envs(), v.observation_size());
-        let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
-        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        let mut obs = vec![0.0; v.num_envs() * v.observation_size()];
         v.reset(Some(&[1, 2]), &mut obs).unwrap();
         for _ in 0..500 {
-            let out = BatchOutput {
-                observations: &mut obs,
-                rewards: &mut r,
-                terminated: &mut te,
-                truncated: &mut tr,
-                final_observations: &mut fin,
-            };
-            v.step(&[1.0, 0.0], out).unwrap();
-            if te[0] {
+            let rows = step_once(&mut v, &[1.0, 0.0]).unwrap();
+            if rows[0].2 {
                 let ended = v.final_task(0).expect("the ended episode is kept");
                 assert!(ended.events().any() && ended.is_done());
                 assert!(ended.env().observation().period > 0);
@@ -765,20 +761,11 @@ mod tests {
         let before: Vec<StepInfo> = v.infos().to_vec();
         let times = |v: &VecTask| -> Vec<f64> { v.tasks().iter().map(|t| t.env().plant().time_s()).collect() };
         let times_before = times(&v);
-        let (n, o) = (v.num_envs(), v.observation_size());
-        let (mut obs, mut fin) = (vec![0.0; n * o], vec![0.0; n * o]);
-        let (mut r, mut te, mut tr) = (vec![0.0; n], vec![false; n], vec![false; n]);
+        let n = v.num_envs();
         for (env, bad) in [(11, f32::NAN), (0, f32::INFINITY), (15, f32::NEG_INFINITY)] {
             let mut actions = vec![0.2; n];
             actions[env] = bad;
-            let out = BatchOutput {
-                observations: &mut obs,
-                rewards: &mut r,
-                terminated: &mut te,
-                truncated: &mut tr,
-                final_observations: &mut fin,
-            };
-            let e = v.step(&actions, out).unwrap_err();
+            let e = step_once(&mut v, &actions).unwrap_err();
             assert!(
                 matches!(e, EnvError::InvalidInput { field: "actions", value, reason: "actions must be finite" } if value == env as f64),
                 "{e:?}"
