@@ -48,6 +48,22 @@ fn rms(a: &Trace, b: &Trace, keep: impl Fn(usize) -> bool, f: impl Fn(&TraceRow)
     (diffs.iter().sum::<f64>() / diffs.len() as f64).sqrt()
 }
 
+/// Asserts the §2.6 accuracy target on the rows where `keep(row index)` holds: position RMS
+/// ≤ 0.05 mm, pressure RMS ≤ 5 kPa (printed with `label`).
+fn assert_accurate(label: &str, fast: &Trace, reference: &Trace, keep: impl Fn(usize) -> bool) {
+    let x = rms(fast, reference, &keep, |r| r.position_m);
+    let pa = rms(fast, reference, &keep, |r| r.pressure_a_pa);
+    let pb = rms(fast, reference, &keep, |r| r.pressure_b_pa);
+    println!(
+        "{label}: position RMS {:.4} mm, p_a RMS {:.2} kPa, p_b RMS {:.2} kPa",
+        x * 1e3,
+        pa / 1e3,
+        pb / 1e3
+    );
+    assert!(x <= 0.05e-3, "{label}: position RMS {x} m");
+    assert!(pa <= 5e3 && pb <= 5e3, "{label}: pressure RMS {pa} / {pb} Pa");
+}
+
 /// Rows where the reference moves faster than 5 mm/s (the motion phases of the criteria).
 fn moving(trace: &Trace) -> Vec<bool> {
     let r = &trace.rows;
@@ -72,21 +88,8 @@ fn default_integrator_matches_the_reference_without_limit_cycle() {
             !judge(&reference.trace).oscillation,
             "{added} kg {controller}: no limit cycle"
         );
-        let all = |_| true;
-        let x = rms(&fast.trace, &reference.trace, all, |r| r.position_m);
-        let pa = rms(&fast.trace, &reference.trace, all, |r| r.pressure_a_pa);
-        let pb = rms(&fast.trace, &reference.trace, all, |r| r.pressure_b_pa);
-        println!(
-            "{added} kg {controller} seed {seed}: position RMS {:.4} mm, p_a RMS {:.2} kPa, p_b RMS {:.2} kPa",
-            x * 1e3,
-            pa / 1e3,
-            pb / 1e3
-        );
-        assert!(x <= 0.05e-3, "{added} kg seed {seed}: position RMS {x} m");
-        assert!(
-            pa <= 5e3 && pb <= 5e3,
-            "{added} kg seed {seed}: pressure RMS {pa} / {pb} Pa"
-        );
+        let label = format!("{added} kg {controller} seed {seed}");
+        assert_accurate(&label, &fast.trace, &reference.trace, |_| true);
     }
 }
 
@@ -101,18 +104,8 @@ fn default_integrator_matches_the_reference_on_the_empty_platform_while_it_moves
         let fast = protocol_run(0.0, "p", Integrator::default(), seed);
         let reference = protocol_run(0.0, "p", REFERENCE, seed);
         let window = moving(&reference.trace);
-        let keep = |k: usize| window[k];
-        let x = rms(&fast.trace, &reference.trace, keep, |r| r.position_m);
-        let pa = rms(&fast.trace, &reference.trace, keep, |r| r.pressure_a_pa);
-        let pb = rms(&fast.trace, &reference.trace, keep, |r| r.pressure_b_pa);
-        println!(
-            "0 kg p seed {seed}, motion phases: position RMS {:.4} mm, p_a RMS {:.2} kPa, p_b RMS {:.2} kPa",
-            x * 1e3,
-            pa / 1e3,
-            pb / 1e3
-        );
-        assert!(x <= 0.05e-3, "seed {seed}: position RMS {x} m");
-        assert!(pa <= 5e3 && pb <= 5e3, "seed {seed}: pressure RMS {pa} / {pb} Pa");
+        let label = format!("0 kg p seed {seed}, motion phases");
+        assert_accurate(&label, &fast.trace, &reference.trace, |k| window[k]);
         let (f, r) = (judge(&fast.trace), judge(&reference.trace));
         assert_eq!(
             (f.oscillation, f.efficient),
