@@ -56,9 +56,9 @@ pub struct BatchOutput<'a> {
 /// A batch of tasks on one scenario and configuration.
 pub struct VecTask {
     tasks: Vec<Task>,
-    /// With [`AutoReset::SameStep`]: the task as its episode ended in the last step, before the
-    /// reset (for the ended episode's `info`); `None` for the others.
-    final_tasks: Vec<Option<Task>>,
+    /// With [`AutoReset::SameStep`]: the info of an episode that ended in the last step, taken
+    /// before the reset; `None` for the others.
+    final_infos: Vec<Option<StepInfo>>,
     pending_reset: Vec<bool>,
     /// Every task's info after the last step or reset, taken where it stepped ([`crate::info`]).
     infos: Vec<StepInfo>,
@@ -267,7 +267,7 @@ impl VecTask {
         let pool = pool(threads)?;
         let observation_size = tasks[0].observation_size();
         Ok(Self {
-            final_tasks: vec![None; tasks.len()],
+            final_infos: vec![None; tasks.len()],
             pending_reset: vec![false; tasks.len()],
             infos: tasks.iter().map(StepInfo::of).collect(),
             tasks,
@@ -303,10 +303,10 @@ impl VecTask {
         &self.infos
     }
 
-    /// With [`AutoReset::SameStep`]: environment `i`'s task as its episode ended in the last
+    /// With [`AutoReset::SameStep`]: environment `i`'s info as its episode ended in the last
     /// step (true state, energy, events and reward terms of the final period), if it ended.
-    pub fn final_task(&self, i: usize) -> Option<&Task> {
-        self.final_tasks.get(i).and_then(Option::as_ref)
+    pub fn final_info(&self, i: usize) -> Option<&StepInfo> {
+        self.final_infos.get(i).and_then(Option::as_ref)
     }
 
     /// Resets every environment (restarting task i's seed stream at `seeds[i]` if given) and
@@ -368,12 +368,12 @@ impl VecTask {
         let autoreset = self.autoreset;
         let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.threads() > 1;
         let step_task = |task: &mut Task,
-                         final_task: &mut Option<Task>,
+                         final_info: &mut Option<StepInfo>,
                          pending: &mut bool,
                          action: &[f32],
                          obs: &mut [f32],
                          final_obs: &mut [f32]| {
-            *final_task = None;
+            *final_info = None;
             if *pending {
                 task.reset(None)?;
                 task.observe(obs);
@@ -387,7 +387,7 @@ impl VecTask {
                     AutoReset::NextStep => *pending = true,
                     AutoReset::SameStep => {
                         final_obs.copy_from_slice(obs);
-                        *final_task = Some(task.clone());
+                        *final_info = Some(StepInfo::of(task));
                         task.reset(None)?;
                         task.observe(obs);
                     }
@@ -415,7 +415,7 @@ impl VecTask {
         };
         let whole = Part {
             tasks: &mut self.tasks,
-            finals: &mut self.final_tasks,
+            finals: &mut self.final_infos,
             pending: &mut self.pending_reset,
             actions,
             observations: out.observations,
@@ -484,7 +484,7 @@ impl VecTask {
 /// A contiguous range of a batch's environments with their rows of the buffers.
 struct Part<'a> {
     tasks: &'a mut [Task],
-    finals: &'a mut [Option<Task>],
+    finals: &'a mut [Option<StepInfo>],
     pending: &'a mut [bool],
     actions: &'a [f32],
     observations: &'a mut [f32],
@@ -547,6 +547,7 @@ impl<'a> Part<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::info::STATE;
 
     type Row = (Vec<f32>, f64, bool, bool);
 
@@ -730,14 +731,16 @@ mod tests {
         for _ in 0..500 {
             let rows = step_once(&mut v, &[1.0, 0.0]).unwrap();
             if rows[0].2 {
-                let ended = v.final_task(0).expect("the ended episode is kept");
-                assert!(ended.events().any() && ended.is_done());
-                assert!(ended.env().observation().period > 0);
+                let ended = v.final_info(0).expect("the ended episode is kept");
+                let time_s = |info: &StepInfo| info.state[STATE.iter().position(|e| e.0 == "time_s").unwrap()];
+                assert!(ended.safety_events.iter().any(|&event| event), "{ended:?}");
+                assert!(time_s(ended) > 0.0);
                 assert_eq!(v.tasks()[0].env().observation().period, 0, "env 0 restarted");
-                assert!(v.final_task(1).is_none(), "env 1 did not end");
+                assert_eq!(time_s(&v.infos()[0]), 0.0, "env 0's info is its new episode's");
+                assert!(v.final_info(1).is_none(), "env 1 did not end");
                 return;
             }
-            assert!(v.final_task(0).is_none());
+            assert!(v.final_info(0).is_none());
         }
         panic!("full extension never ended the episode");
     }

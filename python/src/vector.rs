@@ -20,7 +20,6 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::{Arc, OnceLock};
 use valveless_env::EnvError;
-use valveless_env::info::StepInfo;
 use valveless_env::task::ObservationField;
 use valveless_env::vector::{AutoReset, BatchOutput, PARALLEL_MIN_BATCH, VecTask};
 
@@ -331,8 +330,8 @@ impl PyVecTask {
     /// step (true state, energy account, safety events, reward terms of its final period), or
     /// `None` if it did not end then.
     fn final_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
-        match self.inner.final_task(index) {
-            Some(task) => guard_py(|| info::single(py, &StepInfo::of(task))).map(Some),
+        match self.inner.final_info(index) {
+            Some(ended) => guard_py(|| info::single(py, ended)).map(Some),
             None => Ok(None),
         }
     }
