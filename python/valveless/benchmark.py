@@ -10,8 +10,9 @@ Run as ``python -m valveless.benchmark [--seconds S] [--json FILE]``; it prints 
   fast as CartPole;
 - the Rust-batched vector environment through ``gymnasium.make_vec(...,
   vectorization_mode="vector_entry_point")`` (default options: next-step autoreset, infos on;
-  at 64 environments also without the per-step infos) and the raw ``valveless._core.VecTask.step`` at 1, 8, 64 and 256 environments on the default
-  pool (one thread per core). Target: ≥ 500 000 env-steps/s at 64 environments;
+  at 64 environments also without the per-step infos) and the raw
+  ``valveless._core.VecTask.step`` at 1, 8, 64 and 256 environments on the default pool (one
+  thread per core). Target: ≥ 500 000 env-steps/s at 64 environments;
 - the raw batch of 64 environments on 1 and 2 threads. Target: 2 threads ≥ 1.7 × 1 thread;
 - ``valveless.sb3.VecEnv`` with 64 environments (stable-baselines3, if installed).
 
