@@ -14,7 +14,7 @@
 //! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting;
 //! - [`task`]: observation, action, reward and episode end for learning agents (DESIGN §4);
 //! - [`info`]: the true state, energy account, reward terms and safety events of a step;
-//! - [`vector`]: many tasks stepped in one call, in parallel (rayon).
+//! - [`vector`]: many tasks stepped in one call, in parallel (on its own worker threads).
 //!
 //! ```
 //! use valveless_env::{config, plant::{Plant, Command}};
@@ -38,5 +38,6 @@ pub mod sensors;
 pub mod task;
 pub mod units;
 pub mod vector;
+mod workers;
 
 pub use error::{EnvError, Result};

@@ -1,28 +1,24 @@
 //! Many [`Task`]s stepped in one call (DESIGN §4: the Rust-batched vector environment).
 //!
-//! Environments are independent, so the batch is split over a rayon pool when it has at least
-//! [`PARALLEL_MIN_BATCH`] environments; every environment owns its seeds and noise streams,
-//! which makes results bitwise identical for any thread count. Finished episodes reset
-//! automatically by one of gymnasium's two rules ([`AutoReset`]).
+//! Environments are independent, so a batch of at least [`PARALLEL_MIN_BATCH`] environments
+//! is split over the calling thread and the batch's worker threads ([`crate::workers`]); every
+//! environment owns its seeds and noise streams, which makes results bitwise identical for any
+//! thread count. Finished episodes reset automatically by one of gymnasium's two rules
+//! ([`AutoReset`]).
 //!
-//! The thread that builds a batch works in its pool (rayon's `use_current_thread`): a step then
-//! starts on the calling thread at once and the other workers steal from it, instead of the
-//! caller handing the whole batch to a sleeping worker and sleeping itself until it is done
-//! (two thread wake-ups per step, which cost a quarter of the 2-thread speed-up at 64
-//! environments). A thread can be a worker of one pool only, so the batches built on one thread
-//! with the same thread count share that pool, kept for the thread's life; a batch with another
-//! count, or stepped from another thread, is stepped by the pool's own workers. Between steps
-//! the workers wait a little before they sleep (`Pool`), and the calling thread's share of a
-//! step follows the workers' finish times (`CallerShare`).
+//! The calling thread steps a part of the batch itself, instead of handing the whole batch to a
+//! sleeping worker and sleeping until it is done (two thread wake-ups per step, which cost a
+//! quarter of the 2-thread speed-up at 64 environments); its share follows the workers' finish
+//! times (`CallerShare`). Each batch has its own workers, so it steps alike from any thread.
 
 use crate::error::{EnvError, Result};
 use crate::info::StepInfo;
 use crate::scenario::Scenario;
 use crate::task::{Task, TaskConfig};
-use std::cell::RefCell;
-use std::sync::Arc;
+use crate::workers::Workers;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::{Mutex, PoisonError};
+use std::time::Instant;
 
 /// Below this many environments the batch steps on the calling thread.
 pub const PARALLEL_MIN_BATCH: usize = 8;
@@ -63,7 +59,7 @@ pub struct VecTask {
     /// Every task's info after the last step or reset, taken where it stepped ([`crate::info`]).
     infos: Vec<StepInfo>,
     autoreset: AutoReset,
-    pool: Arc<Pool>,
+    workers: Workers,
     caller_share: CallerShare,
     observation_size: usize,
 }
@@ -107,142 +103,6 @@ fn nanos_since(start: Instant) -> u64 {
     u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX)
 }
 
-thread_local! {
-    /// The pool this thread works in, with its thread count and the id of the process that made
-    /// it (see the module docs).
-    static CALLER_POOL: RefCell<Option<(usize, u32, Arc<Pool>)>> = const { RefCell::new(None) };
-}
-
-/// A rayon pool, the number of parallel steps started on it and how soon one follows another.
-///
-/// **Keeping the workers awake.** A rayon worker without work sleeps after a few microseconds,
-/// and waking it for the next step costs 5–10 µs on a 2-vCPU VM, which a loop that steps again
-/// soon pays every step (`make_vec` with its infos: 10–20 µs of Python between two steps). So
-/// while steps follow each other within [`KEEP_AWAKE`]/2 on average, each other worker gets a job
-/// after a step that waits, yielding its core to any thread that wants it, until the next step
-/// starts on the pool or `KEEP_AWAKE` has passed; the next step's part then finds the worker
-/// awake. Between steps further apart (a policy's forward pass in a training loop) the workers
-/// sleep as before: the wake-up is then a small part of the gap, and a waiting worker would
-/// only compete with the policy's threads.
-struct Pool {
-    workers: rayon::ThreadPool,
-    steps_started: Arc<AtomicU64>,
-    /// Time origin of the two fields below.
-    created: Instant,
-    /// When the last step ended [ns since `created`], 0 before the first.
-    last_end_ns: AtomicU64,
-    /// Moving average of the time between the end of a step and the start of the next [ns].
-    mean_gap_ns: AtomicU64,
-}
-
-/// How long a worker waits for the next step before it may sleep.
-const KEEP_AWAKE: Duration = Duration::from_micros(100);
-
-impl Pool {
-    fn new(workers: rayon::ThreadPool) -> Arc<Self> {
-        Arc::new(Self {
-            workers,
-            steps_started: Arc::new(AtomicU64::new(0)),
-            created: Instant::now(),
-            last_end_ns: AtomicU64::new(0),
-            mean_gap_ns: AtomicU64::new(0),
-        })
-    }
-
-    fn threads(&self) -> usize {
-        self.workers.current_num_threads()
-    }
-
-    /// Runs `step` in the pool as a new parallel step.
-    fn step<R: Send>(&self, step: impl FnOnce() -> R + Send) -> R {
-        self.steps_started.fetch_add(1, Ordering::Release);
-        let last_end_ns = self.last_end_ns.load(Ordering::Relaxed);
-        if last_end_ns != 0 {
-            let gap_ns = nanos_since(self.created).saturating_sub(last_end_ns);
-            let mean_ns = self.mean_gap_ns.load(Ordering::Relaxed);
-            self.mean_gap_ns
-                .store(mean_gap_after(mean_ns, gap_ns), Ordering::Relaxed);
-        }
-        let result = self.workers.install(step);
-        self.last_end_ns
-            .store(nanos_since(self.created).max(1), Ordering::Relaxed);
-        if keeps_awake(self.mean_gap_ns.load(Ordering::Relaxed)) {
-            for _ in 1..self.threads() {
-                let steps_started = Arc::clone(&self.steps_started);
-                let seen = steps_started.load(Ordering::Acquire);
-                self.workers.spawn(move || {
-                    let start = Instant::now();
-                    while steps_started.load(Ordering::Acquire) == seen && start.elapsed() < KEEP_AWAKE {
-                        std::thread::yield_now();
-                    }
-                });
-            }
-        }
-        result
-    }
-}
-
-/// The moving average of the gaps between steps [ns] after one more gap (weight ¼; gaps count at
-/// most 10 ms, so that a long pause is forgotten within 20 steps).
-fn mean_gap_after(mean_ns: u64, gap_ns: u64) -> u64 {
-    (3 * mean_ns + gap_ns.min(10_000_000)) / 4
-}
-
-/// Whether steps that follow each other `mean_gap_ns` apart on average come soon enough for the
-/// workers to wait for the next one.
-fn keeps_awake(mean_gap_ns: u64) -> bool {
-    u128::from(mean_gap_ns) < KEEP_AWAKE.as_nanos() / 2
-}
-
-/// A pool of `threads` threads (0 = one per core) for a batch built on this thread: the one this
-/// thread works in if the count matches or no pool has it yet, else a pool of its own workers.
-fn pool(threads: usize) -> Result<Arc<Pool>> {
-    let threads = if threads == 0 {
-        std::thread::available_parallelism().map_or(1, usize::from)
-    } else {
-        threads
-    };
-    let error = |_| EnvError::InvalidInput {
-        field: "num_threads",
-        value: threads as f64,
-        reason: "cannot start a thread pool of this size",
-    };
-    let own_workers = || {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map(Pool::new)
-            .map_err(error)
-    };
-    if threads == 1 {
-        return own_workers();
-    }
-    CALLER_POOL.with(|cell| {
-        let mut slot = cell.borrow_mut();
-        match &*slot {
-            // A forked child inherits the slot but not the pool's other threads: its batches get
-            // pools of their own (this thread stays registered in the inherited one).
-            Some((count, pid, pool)) if *count == threads && *pid == std::process::id() => Ok(Arc::clone(pool)),
-            Some(_) => own_workers(),
-            None => {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .use_current_thread()
-                    .build()
-                    .map(Pool::new);
-                match pool {
-                    Ok(pool) => {
-                        *slot = Some((threads, std::process::id(), Arc::clone(&pool)));
-                        Ok(pool)
-                    }
-                    // This thread already works in a pool not made here.
-                    Err(_) => own_workers(),
-                }
-            }
-        }
-    })
-}
-
 impl VecTask {
     /// `seeds.len()` tasks, task i first seeded with `seeds[i]`, stepping on `threads` threads
     /// (0 = one per core).
@@ -264,7 +124,16 @@ impl VecTask {
             .iter()
             .map(|&seed| Task::new(scenario.clone(), config, seed))
             .collect::<Result<Vec<_>>>()?;
-        let pool = pool(threads)?;
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, usize::from)
+        } else {
+            threads
+        };
+        let workers = Workers::new(threads).map_err(|_| EnvError::InvalidInput {
+            field: "num_threads",
+            value: threads as f64,
+            reason: "cannot start this many worker threads",
+        })?;
         let observation_size = tasks[0].observation_size();
         Ok(Self {
             final_infos: vec![None; tasks.len()],
@@ -272,7 +141,7 @@ impl VecTask {
             infos: tasks.iter().map(StepInfo::of).collect(),
             tasks,
             autoreset,
-            pool,
+            workers,
             caller_share: CallerShare::default(),
             observation_size,
         })
@@ -366,7 +235,6 @@ impl VecTask {
             });
         }
         let autoreset = self.autoreset;
-        let parallel = self.tasks.len() >= PARALLEL_MIN_BATCH && self.pool.threads() > 1;
         let step_task = |task: &mut Task,
                          final_info: &mut Option<StepInfo>,
                          pending: &mut bool,
@@ -423,41 +291,41 @@ impl VecTask {
             infos: &mut self.infos,
             results: &mut results,
         };
-        if parallel {
+        let threads = self.workers.threads();
+        if n >= PARALLEL_MIN_BATCH && threads > 1 {
             // One contiguous part per thread: the calling thread steps the first (its size tuned
-            // by `CallerShare`) and the other workers take the rest, so environment i usually
-            // steps on the same core from step to step and its state stays in that core's cache
-            // (dynamic splitting moved environments between the cores and lost a tenth of the
-            // two-thread speed-up). Not a broadcast: that would wait for the building thread,
-            // which may not be the one stepping.
-            let threads = self.pool.threads();
+            // by `CallerShare`) and the workers the rest, so environment i usually steps on the
+            // same core from step to step and its state stays in that core's cache (handing out
+            // environments one by one, or letting a thread done early take another's last ones,
+            // moved environments between the cores and gained nothing).
             let caller_share = self.caller_share.get(n, threads);
-            let mut parts = whole.split_first(caller_share, threads - 1, n_act, n_obs).into_iter();
-            let first = parts.next();
+            let parts: Vec<Mutex<Option<Part<'_>>>> = whole
+                .split_first(caller_share, threads - 1, n_act, n_obs)
+                .into_iter()
+                .map(|part| Mutex::new(Some(part)))
+                .collect();
             let start = Instant::now();
-            let workers_end_ns = AtomicU64::new(0);
-            let (mut caller_end_ns, mut caller_own_ns) = (0, 0);
-            self.pool.step(|| {
-                rayon::scope(|scope| {
-                    for part in parts {
-                        let workers_end_ns = &workers_end_ns;
-                        scope.spawn(move |_| {
-                            step_range(part);
-                            workers_end_ns.fetch_max(nanos_since(start), Ordering::Relaxed);
-                        });
+            let [own_start_ns, caller_end_ns, workers_end_ns] = [(); 3].map(|()| AtomicU64::new(0));
+            self.workers.run(
+                &|k| {
+                    if k == 0 {
+                        own_start_ns.store(nanos_since(start), Ordering::Relaxed);
                     }
-                    meanwhile();
-                    let own_start_ns = nanos_since(start);
-                    if let Some(first) = first {
-                        step_range(first);
+                    let part = parts
+                        .get(k)
+                        .and_then(|p| p.lock().unwrap_or_else(PoisonError::into_inner).take());
+                    if let Some(part) = part {
+                        step_range(part);
                     }
-                    caller_end_ns = nanos_since(start);
-                    caller_own_ns = caller_end_ns - own_start_ns;
-                })
-            });
-            let workers_end_ns = workers_end_ns.into_inner();
+                    let end = if k == 0 { &caller_end_ns } else { &workers_end_ns };
+                    end.fetch_max(nanos_since(start), Ordering::Relaxed);
+                },
+                meanwhile,
+            );
+            let [own_start_ns, caller_end_ns, workers_end_ns] =
+                [own_start_ns, caller_end_ns, workers_end_ns].map(AtomicU64::into_inner);
             self.caller_share
-                .adjust(caller_end_ns, caller_own_ns, workers_end_ns, n, threads);
+                .adjust(caller_end_ns, caller_end_ns - own_start_ns, workers_end_ns, n, threads);
         } else {
             meanwhile();
             step_range(whole);
@@ -594,27 +462,6 @@ mod tests {
     }
 
     #[test]
-    fn workers_wait_between_steps_only_while_steps_come_soon() {
-        let mut mean = 0;
-        assert!(keeps_awake(mean), "from the first step");
-        // `make_vec` with infos: about 15 µs between steps.
-        for _ in 0..20 {
-            mean = mean_gap_after(mean, 15_000);
-        }
-        assert!(keeps_awake(mean));
-        // A training loop: about 1 ms of policy between steps. One such gap switches it off.
-        mean = mean_gap_after(mean, 1_000_000);
-        assert!(!keeps_awake(mean));
-        // A pause of an hour counts as 10 ms: a tight loop afterwards waits again within 20 steps.
-        mean = mean_gap_after(mean, 3_600_000_000_000);
-        let steps = (1..=20).find(|_| {
-            mean = mean_gap_after(mean, 15_000);
-            keeps_awake(mean)
-        });
-        assert!(steps.is_some(), "mean gap {mean} ns");
-    }
-
-    #[test]
     fn the_caller_share_follows_the_waits_within_bounds() {
         let mut share = CallerShare::default();
         assert_eq!(share.get(64, 2), 32, "an equal part at first");
@@ -656,22 +503,19 @@ mod tests {
         );
     }
 
-    /// Batches with another thread count than the pool the building thread works in, and batches
-    /// stepped from another thread, use pools of their own workers, with the same results.
+    /// Any thread count, more threads than environments included, and a batch stepped from
+    /// another thread than the one that built it give the same results.
     #[test]
-    fn batches_step_alike_in_any_pool_and_from_any_thread() {
+    fn batches_step_alike_on_any_thread_count_and_from_any_thread() {
         let seeds: Vec<u64> = (0..16).collect();
         let one = run(1, AutoReset::SameStep, &seeds, 120);
-        assert_eq!(run(2, AutoReset::SameStep, &seeds, 120), one, "this thread's pool");
-        assert_eq!(run(3, AutoReset::SameStep, &seeds, 120), one, "a pool of its own");
+        assert_eq!(run(2, AutoReset::SameStep, &seeds, 120), one, "2 threads");
+        assert_eq!(run(3, AutoReset::SameStep, &seeds, 120), one, "3 threads");
         assert_eq!(
             run(24, AutoReset::SameStep, &seeds, 120),
             one,
             "more threads than environments"
         );
-        assert_eq!(run(2, AutoReset::SameStep, &seeds, 120), one, "the shared pool again");
-        assert!(CALLER_POOL.with(|cell| cell.borrow().as_ref().map(|(count, ..)| *count)) == Some(2));
-        // Built here, stepped on another thread.
         let mut v = batch(2, AutoReset::SameStep, &seeds);
         let elsewhere = std::thread::scope(|scope| scope.spawn(|| rollout(&mut v, 120)).join().unwrap());
         assert_eq!(elsewhere, one, "stepped from another thread");

@@ -6,7 +6,7 @@
 //! or in the core crate.
 //!
 //! - [`task::PyTask`] (`_core.Task`): one environment — reset, observe, step, info, layout;
-//! - [`vector::PyVecTask`] (`_core.VecTask`): a batch stepped in one call on a rayon pool with
+//! - [`vector::PyVecTask`] (`_core.VecTask`): a batch stepped in one call on its own threads with
 //!   the GIL released, in gymnasium's next-step or same-step autoreset mode;
 //! - [`controller::PyController`] (`_core.Controller`): any classical controller acting on the
 //!   task's observations (DESIGN §3: the same trait as the benchmark and the deployed loop);

@@ -1,15 +1,14 @@
 //! `valveless._core.VecTask`: many environments stepped in one call ([`VecTask`]), with the GIL
 //! released while the batch runs.
 //!
-//! **Threads and `fork`.** Each `VecTask` steps on a rayon pool of `num_threads` threads (0 = one
-//! per core) in which the building thread works too; batches built on one thread with one count
-//! share it (`valveless_env::vector`); no global pool is used. A forked child process inherits the
-//! pool's bookkeeping but not its threads, so a `VecTask` built before `os.fork()` could wait
-//! forever in the child (batches built in the child get pools of their own). `step` checks the process id and raises `RuntimeError` instead (batches
-//! that step on the calling thread — fewer than `PARALLEL_MIN_BATCH` environments or one thread —
-//! keep working). Build vector environments inside the worker process (SB3's `SubprocVecEnv`
-//! and gymnasium's `AsyncVectorEnv` call their env functions there), or use the spawn start
-//! method.
+//! **Threads and `fork`.** Each `VecTask` steps on `num_threads` threads (0 = one per core):
+//! the calling thread and worker threads of its own (`valveless_env::vector`). A forked child
+//! process inherits the batch but not its worker threads, so a `VecTask` built before
+//! `os.fork()` would wait forever in the child. `step` checks the process id and raises
+//! `RuntimeError` instead (batches that step on the calling thread — fewer than
+//! `PARALLEL_MIN_BATCH` environments or one thread — keep working). Build vector environments
+//! inside the worker process (SB3's `SubprocVecEnv` and gymnasium's `AsyncVectorEnv` call their
+//! env functions there), or use the spawn start method.
 
 use numpy::ndarray::Array2;
 use numpy::{
@@ -36,6 +35,10 @@ pub struct PyVecTask {
     pid: u32,
     /// The dicts `info` copies, without and with masks (made at the first call).
     info_templates: [OnceLock<Arc<info::BatchTemplate>>; 2],
+    /// The infos `step_with_info` returned last, released during the next step: when the
+    /// caller has dropped them by then, freeing their 40 Python objects overlaps the workers'
+    /// stepping instead of following the step in the caller's loop.
+    retired_info: Option<Py<PyDict>>,
 }
 
 /// The step outputs as owned buffers (filled without the GIL).
@@ -209,6 +212,7 @@ impl PyVecTask {
             num_threads,
             pid: std::process::id(),
             info_templates: Default::default(),
+            retired_info: None,
         })
     }
 
@@ -266,14 +270,20 @@ impl PyVecTask {
         let template = self.info_template(py, masks)?;
         let n = self.inner.num_envs();
         let mut frame = None;
+        let mut retired = self.retired_info.take();
         let (obs, rewards, terminated, truncated, final_obs) = self.step_arrays(py, actions, || {
-            frame = Some(Python::attach(|py| info::BatchFrame::new(py, &template, n)));
+            frame = Some(Python::attach(|py| {
+                drop(retired.take());
+                info::BatchFrame::new(py, &template, n)
+            }));
         })?;
+        drop(retired);
         let frame = match frame {
             Some(frame) => frame?,
             None => info::BatchFrame::new(py, &template, n)?,
         };
         let infos = guard_py(|| frame.fill(py, self.inner.infos()))?;
+        self.retired_info = Some(infos.clone().unbind());
         Ok((obs, rewards, terminated, truncated, final_obs, infos))
     }
 
