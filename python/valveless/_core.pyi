@@ -99,7 +99,7 @@ class Task:
         """Rebuilds the state of a :meth:`replay_state` on a task with the same arguments."""
 
 class VecTask:
-    """``len(seeds)`` environments stepped in one call on a rayon pool, GIL released."""
+    """``len(seeds)`` environments stepped in one call on ``num_threads`` threads, GIL released."""
 
     def __init__(
         self,

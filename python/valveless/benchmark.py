@@ -13,7 +13,10 @@ Run as ``python -m valveless.benchmark [--seconds S] [--json FILE]``; it prints 
   at 64 environments also without the per-step infos) and the raw
   ``valveless._core.VecTask.step`` at 1, 8, 64 and 256 environments on the default pool (one
   thread per core). Target: ≥ 500 000 env-steps/s at 64 environments;
-- the raw batch of 64 environments on 1 and 2 threads. Target: 2 threads ≥ 1.7 × 1 thread;
+- the raw batch of 64 environments on 1 and 2 threads. Target: 2 threads ≥ 1.7 × 1 thread.
+  Next to it, the machine's own ceiling for that ratio: two 1-thread batches stepping at once in
+  two processes, which share nothing but the hardware (on a VM whose two cores slow each other
+  down, they step slower together than one alone);
 - ``valveless.sb3.VecEnv`` with 64 environments (stable-baselines3, if installed).
 
 Each rate is environment steps (resets included) per second of wall time, over at least
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import platform
 import sys
@@ -152,6 +156,36 @@ def core_rate(num_envs: int, seconds: float, num_threads: int = 0) -> float:
     return batch_rate(task.step, num_envs, task.action_size, seconds)
 
 
+def _solo_core_rate(num_envs: int, seconds: float, start: Any, rates: Any) -> None:
+    """One process of :func:`two_process_rate`: a 1-thread batch, timed from ``start``."""
+    task = _core.VecTask(seeds=list(range(num_envs)), autoreset="same-step", num_threads=1)
+    task.reset()
+    batch_rate(task.step, num_envs, task.action_size, 0.2)  # warm up before the others wait
+    start.wait()
+    rates.put(batch_rate(task.step, num_envs, task.action_size, seconds))
+
+
+def two_process_rate(num_envs: int, seconds: float) -> float:
+    """Summed env-steps/s of two 1-thread batches of ``num_envs`` stepping at the same time in
+    two processes (started with ``spawn``): what two cores give with no thread sharing work."""
+    context = multiprocessing.get_context("spawn")
+    start, rates = context.Barrier(2), context.Queue()
+    processes = [
+        context.Process(target=_solo_core_rate, args=(num_envs, seconds, start, rates))
+        for _ in range(2)
+    ]
+    for p in processes:
+        p.start()
+    try:
+        total = sum(rates.get(timeout=120 + 10 * seconds) for _ in processes)
+    finally:
+        for p in processes:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+    return total
+
+
 def sb3_rate(num_envs: int, seconds: float) -> float:
     """Env-steps/s of ``valveless.sb3.VecEnv`` (``step`` = ``step_async`` + ``step_wait``)."""
     from valveless.sb3 import VecEnv
@@ -228,6 +262,7 @@ def run(seconds: float, batch_sizes: Sequence[int] = BATCH_SIZES) -> list[Row]:
         )
     one = core_rate(TARGET_BATCH, seconds, num_threads=1)
     two = core_rate(TARGET_BATCH, seconds, num_threads=2)
+    apart = two_process_rate(TARGET_BATCH, seconds)
     rows.append(
         Row(f"core_{TARGET_BATCH}_threads_1", "raw `VecTask.step`, 1 thread", TARGET_BATCH, 1, one)
     )
@@ -240,6 +275,15 @@ def run(seconds: float, batch_sizes: Sequence[int] = BATCH_SIZES) -> list[Row]:
             two,
             f"≥ {SCALING_TARGET}× 1 thread",
             two >= SCALING_TARGET * one,
+        )
+    )
+    rows.append(
+        Row(
+            f"core_{TARGET_BATCH}_two_processes",
+            f"two 1-thread batches at once, one per process (the cores' ceiling: {apart / one:.2f}×)",
+            2 * TARGET_BATCH,
+            2,
+            apart,
         )
     )
     try:

@@ -161,7 +161,7 @@ class VecEnv(_SB3VecEnv):
     - ``seed=None``: seeds of the first ``reset()``, as ``seed(seed)`` would set them
       (environment i gets ``seed + i``). Unseeded environments start from random seeds, as
       gymnasium's do.
-    - ``num_threads=0``: threads of the batch's rayon pool (0 = one per core; results are
+    - ``num_threads=0``: threads that step the batch (0 = one per core; results are
       identical for any count). Build the environment inside the process that steps it.
     - ``render_mode=None``: or ``"rgb_array"``: ``render()`` tiles the frames of
       ``SingleRodEnv.render`` (cylinder and pressure plane) of all environments, and

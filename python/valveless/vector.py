@@ -2,8 +2,8 @@
 
 ``gymnasium.make_vec("valveless/SingleRod-v0", num_envs=N,
 vectorization_mode="vector_entry_point")`` returns a :class:`SingleRodVectorEnv`: all ``N``
-environments step in one call into Rust (:class:`valveless._core.VecTask`), split over a rayon
-pool of ``num_threads`` threads with the GIL released. Results are bitwise identical for any
+environments step in one call into Rust (:class:`valveless._core.VecTask`), split over
+``num_threads`` threads with the GIL released. Results are bitwise identical for any
 thread count and equal, environment by environment, to :class:`valveless.envs.SingleRodEnv`
 with the same seeds and actions.
 """
@@ -82,10 +82,11 @@ class SingleRodVectorEnv(VectorEnv):
       with the ``infos["_final_obs"]`` mask), as gymnasium's ``SyncVectorEnv`` reports it, and
       its last info (true state, energy, the safety event that ended it) in
       ``infos["final_info"]`` (an object array of dicts, mask ``infos["_final_info"]``);
-    - ``num_threads=0``: threads of the batch's own rayon pool (0 = one per core); batches
-      below ``valveless._core.PARALLEL_MIN_BATCH`` environments step on the calling thread.
+    - ``num_threads=0``: threads that step the batch, the calling one included (0 = one per
+      core); batches below ``valveless._core.PARALLEL_MIN_BATCH`` environments step on the
+      calling thread.
       Build the vector environment inside the process that steps it (not before an
-      ``os.fork()``: a forked child has no pool threads, and ``step`` then raises
+      ``os.fork()``: a forked child has no worker threads, and ``step`` then raises
       ``RuntimeError`` rather than hang);
     - ``include_info=True``: ``False`` returns empty infos (faster for large batches);
     - ``max_episode_steps=None``: ``gymnasium.make_vec`` passes the registration's 2000. The
@@ -241,7 +242,7 @@ class SingleRodVectorEnv(VectorEnv):
 
     @property
     def num_threads(self) -> int:
-        """Threads of the batch's pool (0 = one per core)."""
+        """Threads that step the batch (0 = one per core)."""
         return self._core.num_threads
 
     def episode(self, index: int) -> dict[str, Any]:

@@ -19,6 +19,7 @@ ROW_KEYS = [
     *(f"core_{n}" for n in benchmark.BATCH_SIZES),
     "core_64_threads_1",
     "core_64_threads_2",
+    "core_64_two_processes",
     "sb3_64",
 ]
 
@@ -36,7 +37,8 @@ def test_the_command_prints_the_table_and_writes_json_with_every_row(tmp_path):
     assert len(table) == 2 + len(ROW_KEYS), done.stdout
     assert "CartPole-v1" in table[2] and "≥ CartPole-v1" in table[2]
     assert sum("≥ 500,000" in line for line in table) == 2  # make_vec and raw at 64 envs
-    assert "≥ 1.7× 1 thread" in table[-2]
+    assert "≥ 1.7× 1 thread" in table[-3]
+    assert "ceiling" in table[-2]
     document = json.loads(out.read_text())
     rows = document["rows"]
     assert [r["key"] for r in rows] == ROW_KEYS

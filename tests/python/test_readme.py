@@ -10,7 +10,7 @@ import pytest
 import torch
 
 # The SB3 example's network is tiny: one torch thread is faster than two that contend with the
-# batch's rayon pool (test_sb3.py sets the same).
+# batch's worker threads (test_sb3.py sets the same).
 torch.set_num_threads(1)
 
 README = Path(__file__).resolve().parents[2] / "README.md"

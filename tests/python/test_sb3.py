@@ -24,7 +24,7 @@ from conftest import short_scenario
 #: Periods of the 1 s scenario of these tests (50 Hz).
 SHORT_STEPS = 50
 
-# The networks are tiny: a second torch thread only contends with the batch's rayon pool (on a
+# The networks are tiny: a second torch thread only contends with the batch's worker threads (on a
 # busy 2-core machine a PPO update took 10× longer with two).
 torch.set_num_threads(1)
 

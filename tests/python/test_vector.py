@@ -319,7 +319,7 @@ def test_a_batch_built_before_fork_raises_in_the_child_and_a_new_one_steps():
         pytest.fail("the forked child hung")
     assert os.read(read, 1) == b"\x00"
     os.close(read)
-    # The parent's pool still works.
+    # The parent's batch still steps on its threads.
     parallel.step(np.zeros((n, 1), np.float32))
 
 
