@@ -280,7 +280,8 @@ def run(seconds: float, batch_sizes: Sequence[int] = BATCH_SIZES) -> list[Row]:
     rows.append(
         Row(
             f"core_{TARGET_BATCH}_two_processes",
-            f"two 1-thread batches at once, one per process (the cores' ceiling: {apart / one:.2f}×)",
+            "two 1-thread batches at once, one per process "
+            f"(the cores' ceiling: {apart / one:.2f}×)",
             2 * TARGET_BATCH,
             2,
             apart,
