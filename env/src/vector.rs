@@ -1,7 +1,7 @@
 //! Many [`Task`]s stepped in one call (DESIGN §4: the Rust-batched vector environment).
 //!
 //! Environments are independent, so a batch of at least [`PARALLEL_MIN_BATCH`] environments
-//! is split over the calling thread and the batch's worker threads ([`crate::workers`]); every
+//! is split over the calling thread and the batch's worker threads (`workers.rs`); every
 //! environment owns its seeds and noise streams, which makes results bitwise identical for any
 //! thread count. Finished episodes reset automatically by one of gymnasium's two rules
 //! ([`AutoReset`]).

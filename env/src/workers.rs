@@ -2,17 +2,17 @@
 //! run one borrowed job per step next to the calling thread, which runs it too.
 //!
 //! A step of 64 environments lasts about 110 µs on two cores, so what a pool costs per step
-//! counts: a general pool (rayon, used before) took about 2 µs to start the other worker's part
-//! and 3–5 µs to join and to queue the job that kept it awake. Here a step is a counter the
-//! workers watch: starting one is a store, and joining it is a load the caller spins on until
-//! the workers' parts are done.
+//! counts. Here a step is a counter the workers watch: starting one is a store, which the other
+//! worker sees 0.7–0.9 µs later (1.7–2.5 µs with the rayon pool used before), and joining it is
+//! a load the caller spins on until the workers' parts are done.
 //!
 //! **Waiting between steps.** A worker that finished its part watches for the next step,
 //! yielding its core to any thread that wants it, while steps follow each other within
 //! [`KEEP_AWAKE`]/2 on average (`make_vec` with its infos: 10–20 µs of Python between two
-//! steps), and for up to [`KEEP_AWAKE`]. Then, or at once between steps further apart (a
-//! policy's forward pass in a training loop, where a waiting worker would only compete with the
-//! policy's threads), it sleeps until the next step wakes it (5–10 µs on a 2-vCPU VM).
+//! steps), and for up to [`KEEP_AWAKE`]; then it sleeps until the next step wakes it (5–10 µs
+//! on a 2-vCPU VM). Between steps further apart (a policy's forward pass in a training loop,
+//! where a waiting worker would only compete with the policy's threads) it sleeps after a 2 µs
+//! spin.
 //!
 //! The threads belong to the process that made the pool: a child made by `fork` has none, so
 //! a step there would wait forever (the Python binding refuses to step in a forked child).
