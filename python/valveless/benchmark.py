@@ -11,8 +11,8 @@ Run as ``python -m valveless.benchmark [--seconds S] [--json FILE]``; it prints 
 - the Rust-batched vector environment through ``gymnasium.make_vec(...,
   vectorization_mode="vector_entry_point")`` (default options: next-step autoreset, infos on;
   at 64 environments also without the per-step infos) and the raw
-  ``valveless._core.VecTask.step`` at 1, 8, 64 and 256 environments on the default pool (one
-  thread per core). Target: ≥ 500 000 env-steps/s at 64 environments;
+  ``valveless._core.VecTask.step`` at 1, 8, 64 and 256 environments on the default threads (one
+  per core). Target: ≥ 500 000 env-steps/s at 64 environments;
 - the raw batch of 64 environments on 1 and 2 threads. Target: 2 threads ≥ 1.7 × 1 thread.
   Next to it, the machine's own ceiling for that ratio: two 1-thread batches stepping at once in
   two processes, which share nothing but the hardware (on a VM whose two cores slow each other
@@ -161,7 +161,7 @@ def _solo_core_rate(num_envs: int, seconds: float, start: Any, rates: Any) -> No
     task = _core.VecTask(seeds=list(range(num_envs)), autoreset="same-step", num_threads=1)
     task.reset()
     batch_rate(task.step, num_envs, task.action_size, 0.2)  # warm up before the others wait
-    start.wait()
+    start.wait(timeout=120)  # the other process failed if it never comes
     rates.put(batch_rate(task.step, num_envs, task.action_size, seconds))
 
 
