@@ -270,6 +270,10 @@ def test_step_with_info_equals_step_then_info_and_its_infos_stay_put(num_envs, t
             np.testing.assert_array_equal(x, y)
         same_info(infos, b.info(masks))
         assert ("_position_m" in infos) == masks
+        if masks:
+            # Every key and step shares one all-true mask: nobody may make it writable.
+            with pytest.raises(ValueError, match="WRITEABLE"):
+                infos["_position_m"].setflags(write=True)
         ends += int(expected[2].sum() + expected[3].sum())
         kept.append((infos, {k: np.array(v) for k, v in flat(infos).items()}))
     assert ends > 0, "the rollout must cross episode ends"
