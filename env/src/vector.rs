@@ -65,9 +65,9 @@ pub struct VecTask {
 }
 
 /// How many environments the calling thread steps in a parallel step, tuned from step to step
-/// so that the other workers finish a little before it: the caller then never waits for a worker
-/// (a wait costs a sleep and a wake-up, 4–5 µs on a 2-vCPU VM), and a worker that wakes late
-/// (5–10 µs after Python ran between two steps) gets fewer environments. The share moves by one
+/// so that the other workers finish a little before it: the caller then rarely idles on the join,
+/// and a worker that wakes late (5–10 µs when it slept between two steps) gets fewer
+/// environments. The share moves by one
 /// environment per step at most, so the environments stay on their cores.
 #[derive(Clone, Copy, Debug, Default)]
 struct CallerShare {

@@ -163,6 +163,16 @@ type StepArrays<'py> = (
     Bound<'py, PyArray2<f32>>,
 );
 
+/// [`StepArrays`] and the step's infos.
+type StepArraysWithInfo<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyDict>,
+);
+
 fn actions_of(actions: &PyReadonlyArray2<'_, f32>) -> Vec<f32> {
     match actions.as_slice() {
         Ok(s) => s.to_vec(),
@@ -253,20 +263,12 @@ impl PyVecTask {
     /// Faster than `step` then `info`: the info's arrays and dicts are made while the other
     /// workers step.
     #[pyo3(signature = (actions, masks=true))]
-    #[allow(clippy::type_complexity)]
     fn step_with_info<'py>(
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray2<'_, f32>,
         masks: bool,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyDict>,
-    )> {
+    ) -> PyResult<StepArraysWithInfo<'py>> {
         let template = self.info_template(py, masks)?;
         let n = self.inner.num_envs();
         let mut frame = None;
@@ -277,11 +279,8 @@ impl PyVecTask {
                 info::BatchFrame::new(py, &template, n)
             }));
         })?;
-        drop(retired);
-        let frame = match frame {
-            Some(frame) => frame?,
-            None => info::BatchFrame::new(py, &template, n)?,
-        };
+        // A step that succeeded ran `meanwhile`.
+        let frame = frame.ok_or_else(|| PyRuntimeError::new_err("the step made no info frame"))??;
         let infos = guard_py(|| frame.fill(py, self.inner.infos()))?;
         self.retired_info = Some(infos.clone().unbind());
         Ok((obs, rewards, terminated, truncated, final_obs, infos))
