@@ -174,3 +174,42 @@ mod tests {
         assert!((v.oscillating_fraction - 1.0).abs() < 0.02);
     }
 }
+
+/// Rod speed above which a period counts as extending or retracting for [`pump_modes`] [m/s].
+pub const PUMP_MODE_SPEED_M_PER_S: f64 = 0.05;
+
+/// In which mode the pump worked while the rod moved (Figs. 5.15–5.16): **pumping** when the
+/// line it delivers into carries the higher pressure (extending: p_a > p_b; retracting:
+/// p_b > p_a), motoring otherwise.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct PumpModes {
+    /// Periods with the rod extending faster than [`PUMP_MODE_SPEED_M_PER_S`].
+    pub extending: usize,
+    /// Of those, periods in pumping mode.
+    pub extending_pumping: usize,
+    /// Periods with the rod retracting faster than [`PUMP_MODE_SPEED_M_PER_S`].
+    pub retracting: usize,
+    /// Of those, periods in pumping mode.
+    pub retracting_pumping: usize,
+    /// Median of p_b − p_a over the retracting periods [Pa] (Fig. 5.15: "around 10 psi").
+    pub median_retracting_difference_pa: f64,
+}
+
+/// The pump's modes over an episode (see [`PumpModes`]).
+pub fn pump_modes(trace: &Trace) -> PumpModes {
+    let mut modes = PumpModes::default();
+    let mut retract_dp = Vec::new();
+    for r in &trace.rows {
+        if r.velocity_m_per_s > PUMP_MODE_SPEED_M_PER_S {
+            modes.extending += 1;
+            modes.extending_pumping += usize::from(r.pressure_a_pa > r.pressure_b_pa);
+        } else if r.velocity_m_per_s < -PUMP_MODE_SPEED_M_PER_S {
+            modes.retracting += 1;
+            modes.retracting_pumping += usize::from(r.pressure_b_pa > r.pressure_a_pa);
+            retract_dp.push(r.pressure_b_pa - r.pressure_a_pa);
+        }
+    }
+    retract_dp.sort_by(f64::total_cmp);
+    modes.median_retracting_difference_pa = retract_dp.get(retract_dp.len() / 2).copied().unwrap_or(f64::NAN);
+    modes
+}

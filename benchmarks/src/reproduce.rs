@@ -12,6 +12,7 @@ use crate::runner::run_episode;
 use crate::trace::Trace;
 use serde::Serialize;
 use valveless_controllers::make;
+use valveless_env::params::PlantParams;
 use valveless_env::scenario::Scenario;
 
 /// One row of a thesis table: the added mass and the two flags.
@@ -103,6 +104,13 @@ pub const PROTOCOL_SCENARIO: &str = "extend-retract";
 
 /// Runs the reproduction `name` (one of [`REPRODUCTIONS`]) with sensor-noise seed `seed`.
 pub fn reproduce(name: &str, seed: u64) -> Result<Reproduction, String> {
+    reproduce_with(name, seed, &|_| {})
+}
+
+/// [`reproduce`] on a plant whose parameters `adjust` changes (after the added mass is set),
+/// in the true plant and in the controllers' nominal prior alike: the calibration sweep
+/// (`benchmarks/examples/calibration_sweep.rs`).
+pub fn reproduce_with(name: &str, seed: u64, adjust: &dyn Fn(&mut PlantParams)) -> Result<Reproduction, String> {
     let (table, controller, rows): (&'static str, &'static str, &[(f64, bool, bool)]) = match name {
         "table-5.2" => ("5.2", "p", &TABLE_5_2),
         "table-5.3" => ("5.3", "p+vl", &TABLE_5_3),
@@ -120,6 +128,8 @@ pub fn reproduce(name: &str, seed: u64) -> Result<Reproduction, String> {
             let mut episode = scenario.sample(seed).map_err(|e| e.to_string())?;
             episode.params.load.added_mass_kg = added_mass_kg;
             episode.nominal.load.added_mass_kg = added_mass_kg;
+            adjust(&mut episode.params);
+            adjust(&mut episode.nominal);
             let mut c = make(controller, &episode.nominal, &serde_json::Value::Null).map_err(|e| e.to_string())?;
             let run = run_episode(episode, c.as_mut());
             if let Some(failure) = run.failure {

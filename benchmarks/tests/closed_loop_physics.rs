@@ -1,5 +1,6 @@
 //! Closed-loop behaviours of the circuit under the Ch. 5 protocol (issue 2 item 7).
 
+use valveless_bench::criteria::{PumpModes, pump_modes};
 use valveless_bench::runner::{Run, run_episode};
 use valveless_controllers::make;
 use valveless_env::scenario::Scenario;
@@ -16,22 +17,14 @@ fn compensated_circuit_pumps_in_both_directions_near_the_critical_mass() {
     // Fig. 5.15 (61.2 kg added, compensation on): pumping mode while extending (p_a > p_b,
     // Q > 0) and while retracting (p_b > p_a, Q < 0), with a small difference while retracting.
     let run = protocol(61.2, "p+vl", 1);
-    let (mut extending, mut extending_pumping, mut retracting, mut retracting_pumping) = (0, 0, 0, 0);
-    let mut retract_dp = Vec::new();
-    for r in &run.trace.rows {
-        if r.velocity_m_per_s > 0.05 {
-            extending += 1;
-            extending_pumping += usize::from(r.pressure_a_pa > r.pressure_b_pa);
-        } else if r.velocity_m_per_s < -0.05 {
-            retracting += 1;
-            retracting_pumping += usize::from(r.pressure_b_pa > r.pressure_a_pa);
-            retract_dp.push(r.pressure_b_pa - r.pressure_a_pa);
-        }
-    }
-    let median_dp = {
-        retract_dp.sort_by(f64::total_cmp);
-        retract_dp[retract_dp.len() / 2]
-    };
+    let modes = pump_modes(&run.trace);
+    let PumpModes {
+        extending,
+        extending_pumping,
+        retracting,
+        retracting_pumping,
+        median_retracting_difference_pa: median_dp,
+    } = modes;
     println!(
         "extending {extending_pumping}/{extending} pumping, retracting {retracting_pumping}/{retracting}, median Δp {median_dp:.0} Pa"
     );

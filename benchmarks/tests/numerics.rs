@@ -1,10 +1,9 @@
-//! The default integrator against the reference (DESIGN §2.6, issue 2 item 4): small-step RK4
-//! at 10 µs, 57× finer than the default's 0.57 ms substeps (35 per 50 Hz period).
+//! The default integrator against the reference (DESIGN §2.6): small-step RK4 at 10 µs with the
+//! stick–slip switches located inside its steps, 57× finer than the default's 0.57 ms substeps
+//! (35 per 50 Hz period).
 //!
 //! Each protocol comparison runs for several noise seeds: with friction, where the rod sticks
-//! decides the pressure it holds, so a single seed can pass or fail by luck (before the
-//! cross-port leakage was extrapolated to mid-step, the 40-substep scheme passed at seed 7 and
-//! failed at seed 1, 5.3 kPa at 142.8 kg).
+//! decides the pressure it holds, so one seed alone could pass or fail by luck.
 //!
 //! - Where no limit cycle exists: position RMS ≤ 0.05 mm, pressure RMS ≤ 5 kPa.
 //! - Where one exists (61.2 kg added without compensation): the same oscillation verdict and an
@@ -93,7 +92,7 @@ fn default_integrator_matches_the_reference_without_limit_cycle() {
     }
 }
 
-/// The empty platform (15 kg against 550 N of breakaway friction) settles by stick-slip after
+/// The empty platform (15 kg against 475 N of breakaway friction) settles by stick-slip after
 /// each move: at low speed the falling Stribeck curve is negative damping, a friction limit
 /// cycle whose stop-and-go timing is too sensitive to compare point by point (like the
 /// pressure limit cycle below). The comparison covers the motion phases, where the reference

@@ -63,7 +63,7 @@ use std::path::Path;
 pub use schema::{Bound, FieldInfo, FieldKind, Range};
 
 use crate::error::{EnvError, Result};
-use crate::params::{PlantParams, ShuttleModel};
+use crate::params::PlantParams;
 use crate::units::{self, Dimension};
 pub(crate) use read::*;
 use schema::{Access, SCHEMA, SECTIONS};
@@ -308,12 +308,8 @@ fn read_field(
                     format!("expected one of: {}{hint}", options.join(", ")),
                 ));
             }
-            if let Access::Shuttle(field) = info.access {
-                *field(params) = if text == "ideal" {
-                    ShuttleModel::Ideal
-                } else {
-                    ShuttleModel::Spool
-                };
+            if let Access::Choice { set, .. } = info.access {
+                set(params, text);
             }
             (text.to_owned(), None)
         }
@@ -342,7 +338,7 @@ fn read_field(
             match info.access {
                 Access::Real(field) => *field(params) = si,
                 Access::Whole(field) => *field(params) = si as u32,
-                Access::Shuttle(_) => unreachable!("the shuttle model is a choice"),
+                Access::Choice { .. } => unreachable!("a choice has no unit"),
             }
             (written, Some(si))
         }

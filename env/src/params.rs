@@ -63,13 +63,17 @@ impl LoadParams {
     }
 }
 
-/// Friction of cylinder and guide: Stribeck curve with viscous part and regularized sign.
+/// Friction of cylinder and guide (DESIGN §2.2; the law and its literature: `plant::friction`).
 ///
-/// `F_fric(v) = (F_c + (F_s − F_c)·exp(−(v/v_str)²))·tanh(v/v_eps)` (DESIGN §2.2), the breakaway
-/// forces scaled by `retraction_scale` while the rod retracts (v < 0; 1 = symmetric; the tilting
-/// cart of Fig. 7.24 needs a value ≠ 1).
+/// While the rod slides, `F_fric(v) = (F_c + (F_s − F_c)·exp(−(v/v_str)²))·sign(v)` (the Stribeck
+/// curve) plus the viscous `b·v`; at rest ([`FrictionModel::Stiction`], the default) any net force
+/// up to the breakaway force F_s is held. The forces are scaled by `retraction_scale` while the rod
+/// retracts (v < 0, or at rest pushed inwards; 1 = symmetric; the tilting cart of Fig. 7.24 needs
+/// a value ≠ 1).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrictionParams {
+    /// How the friction law treats standstill.
+    pub model: FrictionModel,
     /// Static (breakaway) friction F_s [N].
     pub static_friction_n: f64,
     /// Coulomb (sliding) friction F_c [N].
@@ -78,10 +82,52 @@ pub struct FrictionParams {
     pub viscous_friction_n_s_per_m: f64,
     /// Stribeck velocity v_str [m/s]: how fast friction falls from F_s to F_c.
     pub stribeck_velocity_m_per_s: f64,
-    /// Regularization velocity v_eps of the sign function [m/s].
+    /// Regularization velocity v_eps of sign(v) ≈ tanh(v/v_eps) [m/s]
+    /// ([`FrictionModel::Regularized`] only).
     pub regularization_velocity_m_per_s: f64,
     /// Factor on F_s and F_c while retracting (1 = direction independent).
     pub retraction_scale: f64,
+}
+
+/// How the friction law treats standstill (DESIGN §2.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FrictionModel {
+    /// True stiction (the default): a stick state with a breakaway test (Karnopp 1985). At rest
+    /// the rod holds any net force up to F_s without drift.
+    Stiction,
+    /// sign(v) regularized as tanh(v/v_eps): a smooth law that cannot hold a force below F_s at
+    /// zero speed (the rod creeps at the v where the law gives the force). For comparison.
+    Regularized,
+}
+
+/// An enumerated parameter: its variants and their names in files and messages.
+pub trait Choice: Sized + Copy + PartialEq + 'static {
+    /// Every variant.
+    const VALUES: &'static [Self];
+    /// The name of each variant of [`Choice::VALUES`], in the same order.
+    const NAMES: &'static [&'static str];
+
+    /// The name of this variant.
+    fn name(self) -> &'static str {
+        let k = Self::VALUES.iter().position(|v| *v == self).unwrap_or(0);
+        Self::NAMES[k]
+    }
+
+    /// The variant named `name`.
+    fn from_name(name: &str) -> Option<Self> {
+        Self::NAMES.iter().position(|n| *n == name).map(|k| Self::VALUES[k])
+    }
+}
+
+impl Choice for FrictionModel {
+    const VALUES: &'static [Self] = &[FrictionModel::Stiction, FrictionModel::Regularized];
+    const NAMES: &'static [&'static str] = &["stiction", "regularized"];
+}
+
+impl Choice for ShuttleModel {
+    const VALUES: &'static [Self] = &[ShuttleModel::Ideal, ShuttleModel::Spool];
+    const NAMES: &'static [&'static str] = &["ideal", "spool"];
 }
 
 /// Variable displacement pump (Sauer-Danfoss H1-045 on the testbed; §7.1, Fig. 7.2).

@@ -451,7 +451,7 @@ fn other_physical_relations_and_ranges_are_checked() {
             r#"static_friction = { value = 100, unit = "N", source = "x y z" }"#,
             &[
                 "`friction.static_friction` = 100 N",
-                "`friction.coulomb_friction` = 250 N",
+                "`friction.coulomb_friction` = 150 N",
             ],
         ),
         (

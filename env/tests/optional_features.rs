@@ -123,11 +123,12 @@ fn extend_hold_retract(p: PlantParams) -> (Vec<PlantState>, Vec<f64>) {
 #[test]
 fn retraction_friction_scale_changes_the_retraction_only() {
     // Fig. 7.24: the cart tilts when the cylinder reverses, so retraction sees more friction than
-    // extension. `retraction_scale` multiplies F_s and F_c while v < 0. Empty platform (15 kg,
+    // extension. `retraction_scale` multiplies F_s and F_c while v < 0 (1 and 2 here). Empty platform (15 kg,
     // below the 53.4 kg critical mass): at rest line B carries the load and the cross-port
     // leakage B → A lets the rod creep *up*, so v ≥ 0 from the start and the extension never
     // touches the scaled branch.
-    let base = testbed(0.0);
+    let mut base = testbed(0.0);
+    base.friction.retraction_scale = 1.0;
     let mut tilted = base;
     tilted.friction.retraction_scale = 2.0;
     let (s1, e1) = extend_hold_retract(base);
@@ -170,7 +171,7 @@ fn retraction_friction_scale_changes_the_retraction_only() {
 
     // The friction energy of the retraction is the Coulomb work scale·F_c·|Δx| plus the viscous
     // b·∫v² dt (the Stribeck peak at breakaway adds little): with scale 2 the rod dissipates
-    // about twice the Coulomb work over a (slightly shorter, below) stroke.
+    // the Coulomb work once more over a (slightly shorter, below) stroke.
     let start = 4000;
     let end = s1.len() - 1;
     let stroke = |s: &[PlantState]| s[start - 1].position_m - s[end].position_m;
@@ -183,7 +184,11 @@ fn retraction_friction_scale_changes_the_retraction_only() {
     };
     let (w1, model1) = retraction(&s1, &e1, 1.0);
     let (w2, model2) = retraction(&s2, &e2, 2.0);
-    assert!(w2 > 1.8 * w1, "more friction loss: {w2:.1} J vs {w1:.1} J");
+    let extra_coulomb_j = f_c * stroke(&s2);
+    assert!(
+        w2 - w1 > 0.8 * extra_coulomb_j,
+        "more friction loss: {w2:.1} J vs {w1:.1} J, the extra Coulomb work {extra_coulomb_j:.1} J"
+    );
     for (scale, w, model) in [(1.0, w1, model1), (2.0, w2, model2)] {
         assert!(
             (w / model - 1.0).abs() < 0.02,

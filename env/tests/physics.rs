@@ -176,3 +176,66 @@ fn energy_balance_closes_within_one_percent() {
         );
     }
 }
+
+/// Damping ratio of the velocity ringing after a small kick with the pump at zero, from the
+/// logarithmic decrement of the swings between successive velocity extremes (so that a steady
+/// creep under the leakage does not count), sampled at 10 kHz [-].
+fn ringing_damping_ratio(p: valveless_env::params::PlantParams, position_m: f64) -> f64 {
+    let mut plant = Plant::new(p, position_m);
+    let mut state = *plant.state();
+    state.velocity_m_per_s = 1e-2;
+    plant.set_state(state);
+    let (mut extremes, mut last, mut rising) = (Vec::new(), 1e-2, false);
+    for _ in 0..10_000 {
+        plant.advance(&pump(0.0), 1e-4);
+        let v = plant.state().velocity_m_per_s;
+        if (v > last) != rising {
+            extremes.push(last);
+        }
+        rising = v > last;
+        last = v;
+    }
+    let swings: Vec<f64> = extremes.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    assert!(swings.len() >= 8, "it rings: {swings:?}");
+    // A swing is half a period: the amplitude falls by e^(−ζω·T/2) from one to the next.
+    let decrement = 2.0 * (swings[1] / swings[7]).ln() / 6.0;
+    decrement / (4.0 * std::f64::consts::PI.powi(2) + decrement * decrement).sqrt()
+}
+
+#[test]
+fn hydraulic_mode_damping_matches_eq_4_14_over_the_load_range() {
+    // Eq. 4.14: m·s² + (b + α²A²R_on + m·C/ε)·s + (C·(b + α²A²R_on) + A²)/ε = 0, for the line
+    // that carries the load (ε = V/β, piston area A) against the other line held at charge
+    // through the open shuttle (R_on, area α·A) and the leakage C = C_ip + C_ext; so
+    // ζ = (b + (αA)²·R_on + m·C/ε)/(2·√(m·A²/ε)). The viscous b alone would leave one or two
+    // percent; the leakage (Eq. 4.15) and the shuttle give the rest. Away from the critical
+    // mass, where the shuttle is fully open.
+    for added in [0.0, 81.6, 142.8] {
+        let mut p = testbed(added);
+        p.friction.static_friction_n = 0.0;
+        p.friction.coulomb_friction_n = 0.0;
+        let x = 0.25;
+        let (va, vb) = p.chamber_volumes_m3(x);
+        let (a1, a2) = (p.cylinder.piston_area_m2(), p.cylinder.annulus_area_m2());
+        let m = p.load.moving_mass_kg();
+        let cap_side_loaded = m > p.critical_mass_kg();
+        let (volume, area, other_area) = if cap_side_loaded { (va, a1, a2) } else { (vb, a2, a1) };
+        let eps = volume / p.fluid.bulk_modulus_pa;
+        let c = p.pump.cross_port_leakage_m3_per_s_pa + p.lines.external_leakage_m3_per_s_pa;
+        let b = p.friction.viscous_friction_n_s_per_m;
+        let damping = b + other_area * other_area * p.valves.shuttle_on_resistance_pa_s_per_m3 + m * c / eps;
+        let critical = 2.0 * (m * area * area / eps).sqrt();
+        let (expected, viscous_only) = (damping / critical, b / critical);
+        let measured = ringing_damping_ratio(p, x);
+        println!(
+            "{added} kg added: ζ = {:.1}% measured, {:.1}% Eq. 4.14, {:.2}% from b alone",
+            measured * 100.0,
+            expected * 100.0,
+            viscous_only * 100.0
+        );
+        assert!(
+            (measured / expected - 1.0).abs() < 0.1,
+            "{added} kg: {measured} vs {expected}"
+        );
+    }
+}

@@ -3,7 +3,7 @@
 //! physics allows. The table is data so that the parser, the error messages and generated docs
 //! read the same thing; a test checks that it covers every field of [`PlantParams`].
 
-use crate::params::{PlantParams, ShuttleModel};
+use crate::params::{Choice, FrictionModel, PlantParams, ShuttleModel};
 use crate::units::Dimension;
 
 /// One end of a [`Range`].
@@ -125,8 +125,12 @@ pub(crate) enum Access {
     Real(fn(&mut PlantParams) -> &mut f64),
     /// A `u32` field (whole counts).
     Whole(fn(&mut PlantParams) -> &mut u32),
-    /// The shuttle model.
-    Shuttle(fn(&mut PlantParams) -> &mut ShuttleModel),
+    /// An enumerated field ([`Choice`]): reads its name, and sets it from a name (false for an
+    /// unknown name).
+    Choice {
+        get: fn(&PlantParams) -> &'static str,
+        set: fn(&mut PlantParams, &str) -> bool,
+    },
 }
 
 /// One field of a preset file.
@@ -186,21 +190,52 @@ impl FieldInfo {
         match self.access {
             Access::Real(f) => Some(*f(&mut copy)),
             Access::Whole(f) => Some(f64::from(*f(&mut copy))),
-            Access::Shuttle(_) => None,
+            Access::Choice { .. } => None,
         }
+    }
+
+    /// Sets this numeric field of `params` to `value` in the stored unit; false (and nothing
+    /// set) for a choice, or for a value outside the field's range or not a whole count.
+    pub fn set(&self, params: &mut PlantParams, value: f64) -> bool {
+        if !self.range.contains(value) {
+            return false;
+        }
+        match self.access {
+            Access::Real(f) => *f(params) = value,
+            Access::Whole(f) if value.fract() == 0.0 => *f(params) = value as u32,
+            _ => return false,
+        }
+        true
     }
 
     /// The textual value of a choice field in `params` (`None` for numbers).
     pub fn get_choice(&self, params: &PlantParams) -> Option<&'static str> {
-        let mut copy = *params;
         match self.access {
-            Access::Shuttle(f) => Some(match *f(&mut copy) {
-                ShuttleModel::Ideal => "ideal",
-                ShuttleModel::Spool => "spool",
-            }),
+            Access::Choice { get, .. } => Some(get(params)),
             _ => None,
         }
     }
+}
+
+macro_rules! choice {
+    ($section:ident . $param:ident, $name:literal, $type:ty, $why:expr) => {
+        FieldInfo {
+            section: stringify!($section),
+            name: $name,
+            param: stringify!($param),
+            kind: FieldKind::Choice(<$type as Choice>::NAMES),
+            range: FINITE,
+            why: $why,
+            access: Access::Choice {
+                get: |p| p.$section.$param.name(),
+                set: |p, name| {
+                    <$type as Choice>::from_name(name)
+                        .map(|value| p.$section.$param = value)
+                        .is_some()
+                },
+            },
+        }
+    };
 }
 
 macro_rules! real {
@@ -235,6 +270,7 @@ pub static SCHEMA: &[FieldInfo] = &[
     real!(load.platform_mass_kg, "platform_mass", Mass, NON_NEGATIVE, MASS),
     real!(load.added_mass_kg, "added_mass", Mass, NON_NEGATIVE, MASS),
     real!(load.gravity_m_per_s2, "gravity", Acceleration, FINITE, "must be a number"),
+    choice!(friction.model, "model", FrictionModel, "the plant knows these friction models"),
     real!(friction.static_friction_n, "static_friction", Force, NON_NEGATIVE, COEFFICIENT),
     real!(friction.coulomb_friction_n, "coulomb_friction", Force, NON_NEGATIVE, COEFFICIENT),
     real!(friction.viscous_friction_n_s_per_m, "viscous_friction", ViscousCoefficient, NON_NEGATIVE, COEFFICIENT),
@@ -262,15 +298,7 @@ pub static SCHEMA: &[FieldInfo] = &[
     real!(valves.check_valve_cracking_pressure_pa, "check_valve_cracking_pressure", Pressure, NON_NEGATIVE, "a spring cannot pull the valve open"),
     real!(valves.relief_pressure_pa, "relief_pressure", Pressure, POSITIVE, "a relief setting is a positive gauge pressure"),
     real!(valves.relief_conductance_m3_per_s_pa, "relief_conductance", Conductance, POSITIVE, CONDUCTANCE),
-    FieldInfo {
-        section: "valves",
-        name: "shuttle_model",
-        param: "shuttle_model",
-        kind: FieldKind::Choice(&["ideal", "spool"]),
-        range: FINITE,
-        why: "the plant knows these shuttle models",
-        access: Access::Shuttle(|p| &mut p.valves.shuttle_model),
-    },
+    choice!(valves.shuttle_model, "shuttle_model", ShuttleModel, "the plant knows these shuttle models"),
     real!(valves.shuttle_on_resistance_pa_s_per_m3, "shuttle_on_resistance", Resistance, POSITIVE, "it divides the pressure drop"),
     real!(valves.shuttle_time_constant_s, "shuttle_time_constant", Time, POSITIVE, TIME_CONSTANT),
     real!(valves.shuttle_full_shift_pressure_pa, "shuttle_full_shift_pressure", Pressure, POSITIVE, "it divides the pressure difference"),
@@ -325,6 +353,7 @@ pub(crate) fn blank() -> PlantParams {
             gravity_m_per_s2: 0.0,
         },
         friction: FrictionParams {
+            model: FrictionModel::Stiction,
             static_friction_n: 0.0,
             coulomb_friction_n: 0.0,
             viscous_friction_n_s_per_m: 0.0,
@@ -412,7 +441,13 @@ mod tests {
             match f.access {
                 Access::Real(a) => *a(&mut p) = k as f64 + 1.0,
                 Access::Whole(a) => *a(&mut p) = k as u32 + 1,
-                Access::Shuttle(a) => *a(&mut p) = ShuttleModel::Ideal,
+                Access::Choice { get, set } => {
+                    let FieldKind::Choice(names) = f.kind else {
+                        unreachable!()
+                    };
+                    let other = *names.iter().find(|n| **n != get(&p)).unwrap();
+                    assert!(set(&mut p, other), "{}", f.path());
+                }
             }
         }
         for (k, f) in SCHEMA.iter().enumerate() {
@@ -421,6 +456,7 @@ mod tests {
             }
         }
         assert_eq!(p.valves.shuttle_model, ShuttleModel::Ideal);
+        assert_eq!(p.friction.model, FrictionModel::Regularized);
     }
 
     #[test]
