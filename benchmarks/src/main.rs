@@ -216,6 +216,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Leaderboard { results, markdown } => {
             let mut runs = Vec::new();
             let mut order: Vec<String> = Vec::new();
+            let mut first_suite: Option<(std::path::PathBuf, (String, String))> = None;
             for path in &results {
                 let text =
                     std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
@@ -228,6 +229,26 @@ fn run(cli: Cli) -> Result<(), String> {
                         r.schema,
                         valveless_bench::bench::RESULTS_SCHEMA
                     ));
+                }
+                // Results of another suite version ran other scenarios or another plant: ranking
+                // them together would compare unlike runs.
+                let suite = (r.suite.name.clone(), r.suite.version.clone());
+                match &first_suite {
+                    None => first_suite = Some((path.clone(), suite)),
+                    Some((first, expected)) if *expected != suite => {
+                        return Err(format!(
+                            "{}: suite `{}` v{}, but {} has `{}` v{}: results of different suites or suite versions \
+                             cannot be ranked together (rerun them with this tool, v{})",
+                            path.display(),
+                            suite.0,
+                            suite.1,
+                            first.display(),
+                            expected.0,
+                            expected.1,
+                            env!("CARGO_PKG_VERSION")
+                        ));
+                    }
+                    Some(_) => {}
                 }
                 for (scenario, _) in &r.presets {
                     if !order.contains(scenario) {

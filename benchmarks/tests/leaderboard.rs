@@ -81,6 +81,15 @@ fn bench_writes_schema_versioned_results_with_the_issue_metrics() {
     assert!(merged.status.success());
     let text = String::from_utf8_lossy(&merged.stdout);
     assert!(text.contains("| 1 | `"), "{text}");
+    // Results of another suite version (another plant or other scenarios) are not merged.
+    let mut older: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    older["suite"]["version"] = "0.9.0".into();
+    let older_path = dir.join("older.json");
+    std::fs::write(&older_path, older.to_string()).unwrap();
+    let refused = valveless(&["leaderboard", json.to_str().unwrap(), older_path.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("older.json") && err.contains("v0.9.0"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

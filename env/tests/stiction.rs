@@ -166,9 +166,12 @@ fn the_rod_stick_slips_below_the_stribeck_velocity_and_slides_smoothly_above() {
     let (slow_rest, slow_variation, slow_residual) = steady_drive(0.3 * v_str);
     let (fast_rest, fast_variation, fast_residual) = steady_drive(5.0 * v_str);
     println!(
-        "at 0.3·v_str: {:.0}% at rest, variation {slow_variation:.2}; at 5·v_str: {:.0}% at rest, variation {fast_variation:.3}",
+        "at 0.3·v_str: {:.0}% at rest, variation {slow_variation:.2}, energy residual {:.3}%; \
+         at 5·v_str: {:.0}% at rest, variation {fast_variation:.3}, energy residual {:.3}%",
         slow_rest * 100.0,
-        fast_rest * 100.0
+        slow_residual * 100.0,
+        fast_rest * 100.0,
+        fast_residual * 100.0
     );
     assert!(slow_rest > 0.2 && slow_variation > 0.5, "stick-slip at low speed");
     assert!(fast_rest == 0.0 && fast_variation < 0.1, "smooth sliding at speed");
