@@ -255,6 +255,20 @@ mod tests {
         scale * (f.coulomb_friction_n + (f.static_friction_n - f.coulomb_friction_n) * (-ratio * ratio).exp())
     }
 
+    /// `fr` against the textbook force and slope at `v`, each against the scale of its terms:
+    /// the slope against `slope_scale`, the kick exponent against kick·(b + slope_scale) (sums
+    /// of terms of both signs).
+    fn assert_law(fr: &Friction, force: f64, slope: f64, slope_scale: f64, kick: f64, f: &FrictionParams, v: f64) {
+        assert!((fr.force - force).abs() <= 1e-14 * force.abs(), "force at v = {v}");
+        assert!((fr.slope - slope).abs() <= 1e-13 * slope_scale, "slope at v = {v}");
+        let exponent = -kick * (f.viscous_friction_n_s_per_m + slope);
+        let exponent_scale = kick * (f.viscous_friction_n_s_per_m + slope_scale);
+        assert!(
+            (fr.kick_exponent - exponent).abs() <= 1e-13 * exponent_scale,
+            "exponent at v = {v}"
+        );
+    }
+
     #[test]
     fn sliding_curve_matches_its_textbook_form() {
         let (law, f) = law(FrictionModel::Stiction);
@@ -270,13 +284,14 @@ mod tests {
                 let slope = -scale * (f.static_friction_n - f.coulomb_friction_n) * 2.0 * ratio.abs()
                     / f.stribeck_velocity_m_per_s
                     * (-ratio * ratio).exp();
-                assert!((fr.force - force).abs() <= 1e-14 * force.abs(), "force at v = {v}");
-                let slope_scale = f.static_friction_n / f.stribeck_velocity_m_per_s;
-                assert!((fr.slope - slope).abs() <= 1e-13 * slope_scale, "slope at v = {v}");
-                let exponent = -kick * (f.viscous_friction_n_s_per_m + slope);
-                assert!(
-                    (fr.kick_exponent - exponent).abs() <= 1e-13 * kick * (f.viscous_friction_n_s_per_m + slope_scale),
-                    "exponent at v = {v}"
+                assert_law(
+                    &fr,
+                    force,
+                    slope,
+                    f.static_friction_n / f.stribeck_velocity_m_per_s,
+                    kick,
+                    &f,
+                    v,
                 );
             }
             v *= 1.003;
@@ -306,13 +321,7 @@ mod tests {
                         / f.stribeck_velocity_m_per_s
                         * u.tanh();
                 let slope_scale = f.static_friction_n / f.regularization_velocity_m_per_s;
-                assert!((fr.force - force).abs() <= 1e-14 * force.abs(), "force at v = {v}");
-                assert!((fr.slope - slope).abs() <= 1e-13 * slope_scale, "slope at v = {v}");
-                let exponent = -kick * (f.viscous_friction_n_s_per_m + slope);
-                assert!(
-                    (fr.kick_exponent - exponent).abs() <= 1e-13 * kick * (f.viscous_friction_n_s_per_m + slope_scale),
-                    "exponent at v = {v}"
-                );
+                assert_law(&fr, force, slope, slope_scale, kick, &f, v);
             }
             v *= 1.003;
         }
@@ -324,7 +333,8 @@ mod tests {
         let (up, down) = (f.static_friction_n, f.static_friction_n * f.retraction_scale);
         assert!(law.holds(0.0) && law.holds(up) && law.holds(-down));
         assert!(!law.holds(up * (1.0 + 1e-12)) && !law.holds(-down * (1.0 + 1e-12)));
-        assert!(law.holds(-up * 0.81) == (up * 0.81 <= down));
+        // Retracting, the rod breaks away below the extending breakaway force (scale 0.8).
+        assert!(!law.holds(-0.81 * up));
         assert!(!law.holds(f64::NAN));
         assert_eq!(FrictionLaw::direction(0.0, -3.0), -1.0);
         assert_eq!(FrictionLaw::direction(2e-9, -3.0), 1.0);

@@ -461,31 +461,17 @@ impl Plant {
         } else {
             self.half_kick::<DEFAULT>(n.position_m, v_half, n.pressure_a_pa, n.pressure_b_pa)
         };
-        let mut dv1 = k1.dv;
-        if !k0.held_n.is_nan() && k1.held_n.is_nan() && v_half == 0.0 {
-            // Stuck at the start, broken away by the end: the force the seal holds passed F_s at
-            // θ·h, θ = (F_s − |F_0|)/(|F_1| − |F_0|) by linear interpolation, and the net force
-            // grew from zero since, so the rod gained (1 − θ) of the half kick's velocity.
-            let applied = c.applied_force(n.pressure_a_pa, n.pressure_b_pa, self.external_force_n)
-                + c.end_stop(n.position_m, 0.0).force;
-            let (f0, f1) = (k0.held_n.abs(), applied.abs());
-            let limit = c.friction.breakaway(FrictionLaw::direction(0.0, applied));
-            if f1 > f0 {
-                dv1 *= 1.0 - clamp((limit - f0) / (f1 - f0), 0.0, 1.0);
-            }
-        }
+        let dv1 = if !k0.held_n.is_nan() && k1.held_n.is_nan() && v_half == 0.0 {
+            k1.dv * self.share_after_breakaway(k0.held_n, &n)
+        } else {
+            k1.dv
+        };
         n.velocity_m_per_s = v_half + dv1;
         let mut v_slid = v_drift;
         if k1.overshoot_m_per_s != 0.0 {
-            // The second half kick stopped the rod: its velocity, taken as linear over each half
-            // substep, would have gone on from v_½ to the overshoot v_o, and the drift moved the
-            // rod by v_½ over the substep; it stopped at τ = (h/2)·v_½/(v_½ − v_o) after the
-            // middle instead. The difference of the second halves' integrals,
-            // τ·v_½/2 − (h/4)·(v_½ + v_o) = (h/4)·v_o²/(v_½ − v_o), moves the rod on, and the
-            // lines take up its volume.
-            let v_o = k1.overshoot_m_per_s;
-            let dx = 0.5 * r.half_substep_s * v_o * v_o / (v_half - v_o);
+            let dx = travel_past_drift(r.half_substep_s, v_half, k1.overshoot_m_per_s);
             n.position_m += dx;
+            // The lines take up the volume the piston swept.
             n.pressure_a_pa -= c.bulk_modulus_pa(n.pressure_a_pa) * c.a1 * dx / va;
             n.pressure_b_pa += c.bulk_modulus_pa(n.pressure_b_pa) * c.a2 * dx / vb;
             v_slid += dx / h;
@@ -506,6 +492,36 @@ impl Plant {
         n.filtered_pressure_b_pa += (n.pressure_b_pa - s.filtered_pressure_b_pa) * r.sensor_filter;
         (n, dissipation)
     }
+}
+
+impl Plant {
+    /// A rod stuck at the start of the substep under the held force `held_start` [N] that broke
+    /// away by its end `n`: the held force passed F_s at θ·h, θ = (F_s − |F_0|)/(|F_1| − |F_0|)
+    /// by linear interpolation, and the net force has grown from zero since, so the rod gains
+    /// (1 − θ) of the second half kick's velocity. Returns 1 − θ.
+    #[inline(always)]
+    fn share_after_breakaway(&self, held_start: f64, n: &PlantState) -> f64 {
+        let c = &self.circuit;
+        let held_end = c.applied_force(n.pressure_a_pa, n.pressure_b_pa, self.external_force_n)
+            + c.end_stop(n.position_m, 0.0).force;
+        let (f0, f1) = (held_start.abs(), held_end.abs());
+        let limit = c.friction.breakaway(FrictionLaw::direction(0.0, held_end));
+        if f1 > f0 {
+            1.0 - clamp((limit - f0) / (f1 - f0), 0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
+}
+
+/// How much farther than the drift a rod travelled that the second half kick stopped [m]. Its
+/// velocity, taken as linear over each half substep (`half_substep_s` = h/2), would have gone
+/// on from v_½ to the overshoot v_o, and the drift moved it by v_½ over the substep; it stopped
+/// at τ = (h/2)·v_½/(v_½ − v_o) after the middle instead. The difference of the second halves'
+/// integrals is τ·v_½/2 − (h/4)·(v_½ + v_o) = (h/4)·v_o²/(v_½ − v_o).
+#[inline(always)]
+fn travel_past_drift(half_substep_s: f64, v_half: f64, overshoot: f64) -> f64 {
+    0.5 * half_substep_s * overshoot * overshoot / (v_half - overshoot)
 }
 
 /// Solves `p' − p = kh·(q + g_lin·(P0 − p') − C_ext·p' + Q_cv(p') − Q_rv(p'))` with kh = h·β/V
