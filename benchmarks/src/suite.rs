@@ -176,7 +176,7 @@ impl Suite {
                         "field `overrides`: expected a table of preset sections".into(),
                     )
                 })?;
-                merge_overrides(&mut table, overrides);
+                merge_overrides(&mut table, overrides).map_err(|m| err(at.clone(), m))?;
             }
             table.insert("name".into(), toml::Value::String(name.clone()));
             raw.push((name, thesis, table));
@@ -261,7 +261,7 @@ impl Suite {
                 let mut fields = toml::Table::new();
                 fields.insert(field.clone(), toml::Value::Table(quantity));
                 override_entry.insert(section.clone(), toml::Value::Table(fields));
-                merge_overrides(&mut table, &override_entry);
+                merge_overrides(&mut table, &override_entry).map_err(|m| err(format!("sweep `{name}`: "), m))?;
                 table.insert("name".into(), toml::Value::String(point.clone()));
                 expanded.push((point, format!("{thesis} ({section}.{field} = {value} {unit})"), table));
             }
@@ -336,13 +336,16 @@ fn base_table(
     }
 }
 
-/// Adds preset-format `overrides` (section → field → quantity) onto a scenario table.
-fn merge_overrides(table: &mut toml::Table, overrides: &toml::Table) {
+/// Adds preset-format `overrides` (section → field → quantity) onto a scenario table; an error
+/// if the scenario's own `overrides`, or one of its sections the suite adds to, is not a table.
+fn merge_overrides(table: &mut toml::Table, overrides: &toml::Table) -> Result<(), String> {
     let target = table
         .entry("overrides")
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-        .as_table_mut()
-        .expect("`overrides` of a scenario is a table");
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let found = target.type_str();
+    let target = target.as_table_mut().ok_or_else(|| {
+        format!("the scenario's field `overrides`: expected a table of preset sections, found {found}")
+    })?;
     for (section, fields) in overrides {
         match (target.get_mut(section), fields) {
             (Some(toml::Value::Table(existing)), toml::Value::Table(new)) => {
@@ -350,11 +353,18 @@ fn merge_overrides(table: &mut toml::Table, overrides: &toml::Table) {
                     existing.insert(k.clone(), v.clone());
                 }
             }
+            (Some(existing), toml::Value::Table(_)) => {
+                return Err(format!(
+                    "the scenario's field `overrides.{section}`: expected a table of fields, found {}",
+                    existing.type_str()
+                ));
+            }
             _ => {
                 target.insert(section.clone(), fields.clone());
             }
         }
     }
+    Ok(())
 }
 
 fn array_of_tables(doc: &toml::Table, key: &str) -> Result<Vec<toml::Table>, String> {

@@ -3,6 +3,7 @@
 use std::process::Command;
 use valveless_bench::bench::{Results, run_suite};
 use valveless_bench::suite::Suite;
+use valveless_env::scenario::Scenario;
 
 fn without_timings(mut r: Results) -> Results {
     r.wall_time_s = 0.0;
@@ -146,4 +147,38 @@ fn a_diverging_controller_is_recorded_as_failed_and_the_run_goes_on() {
     );
     let results = run_suite(&suite, &["p".into()], &[1], &|_, _| ());
     assert_eq!(results.runs.len(), suite.scenarios.len(), "every scenario still ran");
+}
+
+#[test]
+fn overrides_on_a_scenario_whose_overrides_are_not_a_table_are_an_error_not_a_panic() {
+    let dir = std::env::temp_dir().join(format!("valveless-overrides-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = Scenario::builtin_text("extend-retract")
+        .unwrap()
+        .replace("name = \"extend-retract\"", "overrides = 5\nname = \"extend-retract\"");
+    std::fs::write(dir.join("odd.toml"), scenario).unwrap();
+    let suite = dir.join("suite.toml");
+    std::fs::write(
+        &suite,
+        "schema = \"valveless.suite/1\"\nname = \"mine\"\nversion = \"0\"\ndescription = \"d\"\n\
+         [[scenarios]]\nname = \"heavy\"\nscenario = \"odd.toml\"\n\
+         [scenarios.overrides.load]\nadded_mass = { value = 20.4, unit = \"kg\", source = \"test\" }\n",
+    )
+    .unwrap();
+    let out = valveless(&[
+        "bench",
+        "--quiet",
+        "--suite",
+        suite.to_str().unwrap(),
+        "--controllers",
+        "p",
+    ]);
+    assert!(!out.status.success());
+    assert_ne!(out.status.code(), Some(101), "a panic");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("heavy") && err.contains("overrides") && err.contains("integer"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

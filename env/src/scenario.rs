@@ -89,6 +89,14 @@ use crate::params::PlantParams;
 use crate::reference::{ReferenceSpec, SetPoint, Shaping};
 
 /// Built-in scenarios: (name, path in the repository, text).
+/// Highest control rate a scenario may ask for [Hz]: a period of at least one plant substep
+/// (0.575 ms at the default integrator) and some margin for finer substeps.
+pub const MAX_CONTROL_RATE_HZ: f64 = 10_000.0;
+
+/// Most control periods one episode may have (duration × rate): its reference samples are
+/// held in memory (10⁶ periods are 5.6 h at 50 Hz).
+pub const MAX_EPISODE_PERIODS: f64 = 1e6;
+
 const SCENARIOS: &[(&str, &str, &str)] = &[
     (
         "extend-retract",
@@ -548,7 +556,31 @@ impl Scenario {
         config::apply_overrides_at(&mut nominal, &overrides, origin, "overrides")?;
 
         let control_rate_hz = positive(require(&doc, "control_rate_hz", origin, "")?, origin, "control_rate_hz")?;
+        if control_rate_hz > MAX_CONTROL_RATE_HZ {
+            return Err(invalid(
+                origin,
+                "control_rate_hz",
+                fmt_num(control_rate_hz),
+                &format!(
+                    "must be ≤ {} Hz (a control period is at least one plant substep)",
+                    fmt_num(MAX_CONTROL_RATE_HZ)
+                ),
+            ));
+        }
         let duration_s = positive(require(&doc, "duration_s", origin, "")?, origin, "duration_s")?;
+        if duration_s * control_rate_hz > MAX_EPISODE_PERIODS {
+            return Err(invalid(
+                origin,
+                "duration_s",
+                fmt_num(duration_s),
+                &format!(
+                    "× control_rate_hz = {} gives {} periods, more than the {} an episode's reference may hold",
+                    fmt_num(control_rate_hz),
+                    fmt_num((duration_s * control_rate_hz).round()),
+                    fmt_num(MAX_EPISODE_PERIODS)
+                ),
+            ));
+        }
         let initial_position_m = distribution(
             require(&doc, "initial_position_m", origin, "")?,
             origin,

@@ -38,7 +38,7 @@
 use crate::env::Env;
 use crate::error::{EnvError, Result};
 use crate::plant::{Command, EnergyAccount, PlantState, StepEvents};
-use crate::scenario::Scenario;
+use crate::scenario::{MAX_EPISODE_PERIODS, Scenario};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -91,6 +91,9 @@ impl Default for RewardWeights {
         }
     }
 }
+
+/// Most future reference samples an observation may hold.
+pub const MAX_PREVIEW_STEPS: usize = 1000;
 
 /// Options of a [`Task`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -150,6 +153,22 @@ impl TaskConfig {
                     .into(),
                 });
             }
+        }
+        if self.preview_steps > MAX_PREVIEW_STEPS {
+            return Err(EnvError::InvalidValue {
+                origin: "task config".into(),
+                field: "preview_steps".into(),
+                value: self.preview_steps.to_string(),
+                reason: format!("must be ≤ {MAX_PREVIEW_STEPS} (each is an observation entry)"),
+            });
+        }
+        if self.preview_stride > MAX_EPISODE_PERIODS as usize {
+            return Err(EnvError::InvalidValue {
+                origin: "task config".into(),
+                field: "preview_stride".into(),
+                value: self.preview_stride.to_string(),
+                reason: format!("must be ≤ {MAX_EPISODE_PERIODS} periods, the longest episode"),
+            });
         }
         if self.preview_steps > 0 && self.preview_stride == 0 {
             return Err(EnvError::InvalidValue {

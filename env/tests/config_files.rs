@@ -8,6 +8,7 @@ use valveless_env::config::{self, FieldKind};
 use valveless_env::params::ShuttleModel;
 use valveless_env::reference::ReferenceSpec;
 use valveless_env::scenario::{Distribution, MassDraw, PlantSource, Scenario};
+use valveless_env::task::TaskConfig;
 use valveless_env::units::{self, Dimension};
 
 const ORIGIN: &str = "my-rig.toml";
@@ -989,4 +990,26 @@ fn scratch_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+#[test]
+fn episode_sizes_derived_from_rate_and_duration_are_bounded_with_an_error() {
+    // Sizes come from arguments (a Python keyword, a file): a rate or duration that would make
+    // the reference samples too many is refused, naming the field, before anything is built.
+    let text = Scenario::builtin_text("randomized").unwrap();
+    let fast = text.replace("control_rate_hz = 50.0", "control_rate_hz = 1e9");
+    let e = Scenario::from_toml_str(&fast, "fast.toml").unwrap_err().to_string();
+    assert!(
+        e.contains("fast.toml") && e.contains("control_rate_hz") && e.contains("10000 Hz"),
+        "{e}"
+    );
+    let long = text.replace("duration_s = 40.0", "duration_s = 1e6");
+    let e = Scenario::from_toml_str(&long, "long.toml").unwrap_err().to_string();
+    assert!(e.contains("duration_s") && e.contains("periods"), "{e}");
+    let config = TaskConfig {
+        preview_steps: 1_000_000_000,
+        ..TaskConfig::default()
+    };
+    let e = config.validate().unwrap_err().to_string();
+    assert!(e.contains("preview_steps") && e.contains("1000"), "{e}");
 }

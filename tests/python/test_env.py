@@ -296,6 +296,9 @@ def test_bad_actions_raise_a_value_error_naming_the_action(action, match):
         ({"preview_steps": -1}, ValueError, "preview_steps"),
         ({"preview_steps": 2, "preview_stride": 0}, ValueError, "preview_stride"),
         ({"control_rate_hz": 0.0}, ValueError, "control_rate_hz"),
+        ({"control_rate_hz": 1e9}, ValueError, "control_rate_hz.*≤ 10000 Hz"),
+        ({"preview_steps": 10**9}, ValueError, "preview_steps.*≤ 1000"),
+        ({"preview_stride": 10**12}, ValueError, "preview_stride"),
         ({"render_mode": "human"}, ValueError, "render_mode"),
         ({"scenario": 3}, TypeError, "scenario"),
     ],
@@ -320,6 +323,10 @@ def test_a_bad_field_in_a_scenario_file_is_named_with_the_file(tmp_path):
     path.write_text("name = [")
     with pytest.raises(valveless.ConfigError, match=r"bad\.toml.*not valid TOML.*line 1"):
         SingleRodEnv(scenario=str(path))
+    # An episode too long to hold its reference is refused before anything is allocated.
+    path.write_text(valveless.scenario_text("randomized").replace("duration_s = 40.0", "duration_s = 1e6"))
+    with pytest.raises(valveless.ConfigError, match=r"bad\.toml.*duration_s.*periods"):
+        SingleRodEnv(scenario=path)
 
 
 def test_a_scenario_file_and_its_dict_give_the_same_episodes(tmp_path):
