@@ -1,4 +1,4 @@
-//! Closed-loop behaviours of the circuit under the Ch. 5 protocol (issue 2 item 7).
+//! Closed-loop behaviours of the circuit under the Ch. 5 protocol.
 
 use valveless_bench::criteria::{PumpModes, pump_modes};
 use valveless_bench::runner::{Run, run_episode};

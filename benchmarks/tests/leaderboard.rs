@@ -1,4 +1,4 @@
-//! The benchmark runner and the `valveless` CLI as users meet them (issue 5).
+//! The benchmark runner and the `valveless` CLI as users meet them.
 
 use std::process::Command;
 use valveless_bench::bench::{Results, run_suite};

@@ -1,5 +1,5 @@
-//! The thesis tables reproduced through the same code as `valveless reproduce` (issue 2 item 6;
-//! DESIGN §6 targets). The thesis values are written here, independent of the crate's copy.
+//! The thesis tables reproduced through the same code as `valveless reproduce` (DESIGN §6
+//! targets). The thesis values are written here, independent of the crate's copy.
 
 use valveless_bench::reproduce::reproduce;
 

@@ -1,5 +1,5 @@
 //! The claims of Ch. 7.2–7.3 for the discrete adaptive controller, as closed-loop tests on the
-//! testbed preset at 50 Hz with sensor noise (issue 4, item 3). Each test names its figure and
+//! testbed preset at 50 Hz with sensor noise. Each test names its figure and
 //! prints the margin it measured (`--no-capture`).
 
 use valveless_bench::runner::{Run, run_episode};

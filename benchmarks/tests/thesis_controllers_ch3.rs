@@ -1,5 +1,5 @@
 //! Thesis claims for the controllers `sp` (Ch. 3), `pd` (§7.3) and `vl-pump` (§4.5) as
-//! closed-loop runs on the plant (issue 4 item 3). Each test names the figure it checks,
+//! closed-loop runs on the plant. Each test names the figure it checks,
 //! prints what it measured and asserts it with a stated margin. The tracking error is the
 //! thesis' e = x − x_d (Eq. 3.14), true position against the reference at the period's end.
 

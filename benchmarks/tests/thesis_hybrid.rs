@@ -1,4 +1,4 @@
-//! The hybrid adaptive control of thesis §7.4 on the testbed (issue 4, item 3): tracking of
+//! The hybrid adaptive control of thesis §7.4 on the testbed: tracking of
 //! Fig. 7.19, the converging second-order identification of Figs. 7.22–7.23 and the
 //! non-converging third-order identification of Figs. 7.25–7.26, with its reason (friction on
 //! direction reversal; the plant's Stribeck friction plays the tilting cart of Fig. 7.24).

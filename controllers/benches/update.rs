@@ -1,4 +1,4 @@
-//! One `Controller::update` per controller (issue 4 item 4; DESIGN §8 targets: PD < 0.1 µs,
+//! One `Controller::update` per controller (DESIGN §8 targets: PD < 0.1 µs,
 //! adaptive < 2 µs).
 //!
 //! Run: `cargo bench -p valveless-controllers --bench update`. The controllers see a

@@ -1,5 +1,5 @@
 //! Physical behaviours of the plant, each checked against the equation or experiment it comes
-//! from (issue 2, item 7). Open-loop: the pump and valves are driven directly.
+//! from. Open-loop: the pump and valves are driven directly.
 
 mod common;
 use common::{pump, ringing_frequency_hz, testbed};

@@ -1,6 +1,6 @@
 //! `valveless._core.Controller`: a classical controller (`valveless-controllers`) acting on the
 //! observations of a [`PyTask`] and answering with its actions, so that a user can run any
-//! controller of the thesis in a gymnasium loop (issue 4, item 5).
+//! controller of the thesis in a gymnasium loop.
 //!
 //! The observation carries what the controllers need (see `valveless_env::task`): position,
 //! reference and its velocity, both pressures and the shaft speed, normalized by the layout,

@@ -1,4 +1,4 @@
-"""Classical controllers from Python (issue 4, item 5): valveless.controllers.make."""
+"""Classical controllers from Python: valveless.controllers.make."""
 
 import gymnasium
 import numpy as np

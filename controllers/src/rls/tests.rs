@@ -1,4 +1,4 @@
-//! Behaviour of both RLS forms (DESIGN §3, issue 4 item 2). Every experiment uses a fixed seed of
+//! Behaviour of both RLS forms (DESIGN §3). Every experiment uses a fixed seed of
 //! a tiny xorshift generator, so it is deterministic and needs no `rand`.
 
 use super::*;
@@ -198,7 +198,7 @@ fn identifies_model_7_11_from_noise_free_data() {
     }
 }
 
-/// Test 3 (windup, issue 4 item 2). The regressor only excites d = [1, 2, −1]/√6 (φ = u·d with
+/// Test 3 (windup). The regressor only excites d = [1, 2, −1]/√6 (φ = u·d with
 /// random |u| ∈ [0.5, 1.5]); then P = α(I − ddᵀ) + β·ddᵀ and the unexcited eigenvalue α is vᵀPv
 /// for any unit v ⊥ d. Without a bound, α grows by exactly 1/λ = 1.0204 per update (checked to
 /// 1e-12 relative on each of 200 updates, measured ≤ 1e-15) to 10³·0.98⁻²⁰⁰ = 5.7e4 from
