@@ -99,6 +99,26 @@
 //! (spreads 35–50%, Figs. 7.25–7.26); its errors, like the second-order model's, gather at
 //! velocity reversals, and without the plant's static and Coulomb friction both effects vanish.
 //!
+//! # Near the critical mass with `vl`
+//!
+//! On the plant s(s + a)·y = b·u + f the law of the estimate (â, b̂) leaves the error
+//! polynomial s² + c1·s + c0 with c1 = a + (b/b̂)·(2p − â) and c0 = (b/b̂)·p²: the loop is stable
+//! only while â < 2p + a·b̂/b, for the law's term â·ẏ/b̂ feeds the velocity back positively.
+//!
+//! On `critical-mass-68kg` (83.2 kg total) `hybrid+vl` reaches the top end stop on 2 of the
+//! noise seeds 1–20 (2 and 11). The RLS starts at 0.7 s while its filters still hold the start
+//! of the extension, where the rod sticks until 0.62 s and the pump's flow leaves through the
+//! flow valves `vl` holds open at rest, and at 0.86 s f̂ reaches the bound −b/2 of the prior
+//! box. On the constant-speed extension that follows, ẏ, u and 1 are nearly collinear. The
+//! projection clamps f̂ and leaves P as it is, so every update moves â and b̂ by what f̂ cannot
+//! take, instead of to the constrained least-squares fit of the P⁻¹-weighted projection
+//! ([`crate::rls`], "Parameter projection"). â runs up to its bound 16 1/s and b̂ down to its
+//! bound 0.66 m/s²; at â = 12.6 1/s, c1 = −22 1/s (seed 11: −31 1/s), a closed-loop pole at
+//! +20 1/s (+30 1/s) on the nominal model. The demand goes to full displacement and the rod
+//! hits the stop 0.3 s after c1 turned negative. The seeds whose f̂ stays off the bound keep
+//! c1 ≥ 4.8 1/s. `hybrid` alone passes all 20 seeds there (it oscillates: the limit cycle near
+//! the critical mass that `vl` removes). Checked in `benchmarks/tests/controller_failures.rs`.
+//!
 //! # Diagnostics
 //!
 //! `a_hat` (7.30) or `a1_hat`, `a0_hat` (7.31), `b_hat`, `f_hat`, `covariance_trace`,

@@ -11,7 +11,7 @@
 //! s_l = ė + λ1·e                                             (3.15)
 //! v   = ẋ_d − λ1·(x − x_d),   v̇ = ẍ_d − λ1·(ẋ − ẋ_d)          (3.16)
 //! P_d·A = b·ẋ + F + M·v̇ − M·k·s_l                            (3.19)
-//! case 1 (pump as a gain, 3.22a):      D_p = D_pd = (c_l·P_d + A·ẋ)/ω          (3.24)
+//! case 1 (pump as a gain, 3.22a):      D_p = D_pd = (c_l·P_d + A_f·ẋ)/ω        (3.24)
 //! case 2 (first-order pump, 3.22b):    u = (−λ2·(D_p − D_pd) + Ḋ_pd + α·D_p)/(α·k_p)   (3.26)
 //! ```
 //!
@@ -24,16 +24,17 @@
 //! | M | nominal total moving mass (platform + added) |
 //! | b | nominal viscous friction |
 //! | F | "the Coulomb friction part and other external forces which are assumed to have been identified": the nominal weight M·g plus the nominal Coulomb friction F_c·sgn(ẋ) (scaled by the retraction factor when ẋ < 0), sgn regularized as tanh(ẋ/v_c) so that velocity noise does not chatter it |
-//! | A, P | the single-rod plant has two areas. The thesis' testbed runs keep "the cap side pressure always higher than that of the rod side thus the effective cylinder area does not change. Otherwise, a correction factor should be applied" (§3.5). Here the lower line is at the charge pressure P_r (the shuttle valve, §3.1) and the hydraulic force A1·p_a − A2·p_b must equal the force F_req = b·ẋ + F + M·v̇ − M·k·s_l; if F_req ≥ (A1 − A2)·P_r line A is the high line, A = A1 and P_d = (F_req − (A1 − A2)·P_r)/A1 > 0; otherwise line B is the high line, A = A2 and P_d = (F_req − (A1 − A2)·P_r)/A2 < 0. P is p_a − p_b as in Eq. 3.5. On the symmetric `ch3` preset (A2 = 0.9993·A1) this is Eq. 3.19 as printed. |
+//! | A, P | the single-rod plant has two areas. The thesis' testbed runs keep "the cap side pressure always higher than that of the rod side thus the effective cylinder area does not change. Otherwise, a correction factor should be applied" (§3.5). Here the lower line is at the charge pressure P_r (the shuttle valve, §3.1) and the hydraulic force A1·p_a − A2·p_b must equal the force F_req = b·ẋ + F + M·v̇ − M·k·s_l; if F_req ≥ (A1 − A2)·P_r line A is the high line, A = A1 and P_d = (F_req − (A1 − A2)·P_r)/A1 > 0; otherwise line B is the high line, A = A2 and P_d = (F_req − (A1 − A2)·P_r)/A2 < 0. P is p_a − p_b as in Eq. 3.5. On the symmetric `ch3` preset (A2 = 0.9993·A1) this is Eq. 3.19 as printed. The flow term of D_pd has its own area A_f, that of the line that is high now (below). |
 //! | c_l | leakage of the high line: cross-port C_ip plus that line's case-drain leakage C_ext (Eq. 3.3b lumps "the cylinder leakage and the internal leakage of the pump"). The thesis ignores the static part c_l·P_r, "which is very small" (§3.1); so does this controller |
 //! | ω | the measured shaft speed (the motor drive reports it) in rev/s, or the nominal one (`shaft_speed = "nominal"`); the flow is ω·D_p with D_p in m³/rev |
 //! | k_p, u | u is the displacement fraction δ ∈ [−1, 1] and k_p = D_max per unit δ; the pump current is u through the nominal dead-zone inverse (§7.1), so k_p per mA is D_max/(i_b − i_a) outside the dead zone; δ saturates at ±1 |
 //! | α | 1/τ_p of the nominal pump |
-//! | ẋ | backward difference of the measured position through a first-order low-pass (τ_v); in the flow term A·ẋ led by τ_lead (below) |
+//! | ẋ | backward difference of the measured position through a first-order low-pass (τ_v); in the flow term A_f·ẋ led by τ_lead (below) |
 //! | D_p | not measured (the thesis assumes it known): the nominal first-order pump `τ_p·Ḋ = D_max·deadzone(i) − D` is simulated on the commanded current, exactly for the held command (case 2 only) |
-//! | Ḋ_pd | backward difference of D_pd through a first-order low-pass (τ_D) |
+//! | Ḋ_pd | backward difference of D_pd through a first-order low-pass (τ_D), the last period's D_pd taken at this period's A_f |
 //!
-//! The law feeds back no pressure: the pressure is the fast mode it leaves alone.
+//! The law feeds back no pressure magnitude: the pressure is the fast mode it leaves alone. The
+//! measured sign of p_a − p_b only names the closed line, whose area the flow term needs.
 //!
 //! # Sampled-data realization: the velocity lead
 //!
@@ -57,6 +58,38 @@
 //! ([`SingularPerturbation::flow_path_lag_s`]; 21.5 ms on `ch3` at 100 Hz, 1.0 mm peak error
 //! on `ch3-step`, where a scan finds 0.65 mm at 20 ms); `velocity_lead_s = 0` gives the law as
 //! printed.
+//!
+//! # The flow term's area: the line that is high now
+//!
+//! Eq. 3.3b is the flow balance of the closed line; the shuttle valve holds the other one at
+//! P_r. It reads ε·Ṗ = ω·D_p − A1·ẋ − c_l·P while line A is high and ε·Ṗ = ω·D_p − A2·ẋ − c_l·P
+//! while line B is (P < 0). The force of Eq. 3.19 takes the area of the line that must be high
+//! for F_req; the flow term of D_pd takes A_f, the area of the line that is high: A1 if the
+//! measured p_a − p_b ≥ 0, else A2, the "correction factor" of §3.5 for runs in which the
+//! effective area changes. On the slow manifold the two agree. They differ while the pressure
+//! has not yet followed P_d across zero: retracting near the critical mass, where the pump pulls
+//! the load down with line B high (Fig. 5.15), or after a stick-slip burst that lifts p_b above
+//! p_a. On `ch3` (A2 = 0.9993·A1) the choice is immaterial.
+//!
+//! The area decides the sign of the position feedback. Let the rod follow the flow into the high
+//! line, ẋ = ω·D_p/A_p (stiff fluid), and the reference move at constant speed, so that
+//! v̇ − k·s_l = −(λ1 + k)·ė − k·λ1·e. Then D_p = D_pd gives
+//! `(A_p − A_f + (λ1 + k)·β)·ė = −k·λ1·β·e + (A_f − A_p)·ẋ_d` with β = A_f·τ_lead + c_l·M/A: the
+//! position feedback, which passes through the lead and c_l·P_d alone, keeps its sign only while
+//! A_f − A_p < (λ1 + k)·β. The lead is what gives the loop this margin; without it β = c_l·M/A,
+//! and an A_f 1% too large reverses the feedback. On `two-sine-82kg` (96.6 kg, 50 Hz,
+//! τ_lead = 16.4 ms) (λ1 + k)·β is 3.1e-4 m² for A_f = A1 and 1.8e-4 m² for A_f = A2: the loop
+//! tolerates A_f/A_p up to 1.38 with line A high and 1.39 with line B high, and A1/A2 = 1.80 lies
+//! beyond. The force's area A1 in the flow term while line B is high makes the error grow at
+//! k·λ1·β/(A1 − A2 − (λ1 + k)·β) = 6.4 1/s until the pump saturates; the rod then falls at
+//! 0.9–1 m/s, away from the reference on `two-sine-82kg` and into the bottom end stop on
+//! `critical-mass-61kg` and `-68kg`. The sampled loop, this controller on the stiff-fluid plant
+//! at 50 Hz, follows a ramp within 20 mm up to A_f = 1.2·A_p and falls into a limit cycle at full
+//! displacement from 1.4·A_p on (`benchmarks/tests/controller_failures.rs`).
+//!
+//! When the high line changes, D_pd steps by (A1 − A2)·ẋ_lead/ω. The step is the plant's, not a
+//! rate the pump could follow, so Ḋ_pd differences the last period's D_pd taken at the new A_f;
+//! differencing the step itself would command up to full displacement for a period.
 //!
 //! # Steady state
 //!
@@ -119,7 +152,7 @@ pub struct SingularPerturbationConfig {
     /// the load takes only the leakage flow c_l·P (1.1% of full displacement on `ch3`), and the
     /// position feedback acts through fractions of it, which a threshold would cut off.
     pub activation_threshold: f64,
-    /// Lead τ_lead of the ẋ in the flow term A·ẋ [s] (module doc); `None` (default) is the
+    /// Lead τ_lead of the ẋ in the flow term A_f·ẋ [s] (module doc); `None` (default) is the
     /// flow path's lag [`SingularPerturbation::flow_path_lag_s`]; 0 is Eqs. 3.24/3.26 as
     /// printed.
     pub velocity_lead_s: Option<f64>,
@@ -196,12 +229,18 @@ pub struct SlowManifold {
     pub area_m2: f64,
     /// P_d, the desired p_a − p_b (3.19) [Pa].
     pub desired_pressure_pa: f64,
-    /// D_pd = (c_l·P_d + A·ẋ)/ω [m³/rev].
+    /// A_f, the area of the line that is high now (A1 or A2), in the flow term [m²].
+    pub flow_area_m2: f64,
+    /// ẋ + τ_lead·(v̇ − k·s_l), the velocity of the flow term [m/s].
+    pub flow_velocity_m_per_s: f64,
+    /// D_pd = (c_l·P_d + A_f·(ẋ + τ_lead·(v̇ − k·s_l)))/ω [m³/rev].
     pub desired_displacement_m3_per_rev: f64,
 }
 
-/// Eqs. 3.14–3.19 and D_pd for position x, velocity ẋ, the reference, gains λ1 and k, and the
-/// shaft speed ω in rev/s (see the module doc for the single-rod reading of A and P).
+/// Eqs. 3.14–3.19 and D_pd for position x, velocity ẋ, the reference, gains λ1 and k, the
+/// shaft speed ω in rev/s, the lead τ_lead and the measured p_a − p_b, whose sign names the high
+/// line (see the module doc for the single-rod reading of A, A_f and P).
+#[allow(clippy::too_many_arguments)]
 fn slow_manifold(
     nominal: &Nominal,
     config: &SingularPerturbationConfig,
@@ -210,6 +249,7 @@ fn slow_manifold(
     reference: &Reference,
     shaft_speed_rev_per_s: f64,
     lead_s: f64,
+    pressure_difference_pa: f64,
 ) -> SlowManifold {
     let n = nominal;
     let (lambda1, k) = (config.lambda1_per_s, config.k_per_s);
@@ -240,8 +280,11 @@ fn slow_manifold(
     };
     let desired_pressure = (required - return_force) / area;
     let flow_velocity = velocity_m_per_s + lead_s * (v_dot - k * s_l);
-    let desired_displacement =
-        (n.leakage_m3_per_s_pa * desired_pressure + area * flow_velocity) / shaft_speed_rev_per_s;
+    let flow_area = if pressure_difference_pa >= 0.0 {
+        n.piston_area_m2
+    } else {
+        n.annulus_area_m2
+    };
     SlowManifold {
         error_m: e,
         sliding_m_per_s: s_l,
@@ -250,8 +293,28 @@ fn slow_manifold(
         required_force_n: required,
         area_m2: area,
         desired_pressure_pa: desired_pressure,
-        desired_displacement_m3_per_rev: desired_displacement,
+        flow_area_m2: flow_area,
+        flow_velocity_m_per_s: flow_velocity,
+        desired_displacement_m3_per_rev: desired_displacement(
+            n,
+            desired_pressure,
+            flow_area,
+            flow_velocity,
+            shaft_speed_rev_per_s,
+        ),
     }
+}
+
+/// D_pd = (c_l·P_d + A_f·v_f)/ω for desired pressure P_d, flow area A_f, flow velocity v_f and
+/// shaft speed ω in rev/s [m³/rev].
+fn desired_displacement(
+    nominal: &Nominal,
+    desired_pressure_pa: f64,
+    flow_area_m2: f64,
+    flow_velocity_m_per_s: f64,
+    shaft_speed_rev_per_s: f64,
+) -> f64 {
+    (nominal.leakage_m3_per_s_pa * desired_pressure_pa + flow_area_m2 * flow_velocity_m_per_s) / shaft_speed_rev_per_s
 }
 
 /// Eq. 3.26: the displacement fraction u = (−λ2·(D_p − D_pd) + Ḋ_pd + α·D_p)/(α·k_p), with k_p
@@ -280,7 +343,8 @@ pub struct SingularPerturbation {
     velocity: LowPass,
     desired_rate: LowPass,
     last_position_m: Option<f64>,
-    last_desired_m3_per_rev: Option<f64>,
+    /// The last period's slow manifold and ω [rev/s], for Ḋ_pd.
+    last_slow: Option<(SlowManifold, f64)>,
     /// Estimate of D_p at the start of the next period (the nominal pump simulated) [m³/rev].
     displacement_m3_per_rev: f64,
     terms: Terms,
@@ -339,7 +403,7 @@ impl SingularPerturbation {
             velocity: LowPass::new(config.velocity_time_constant_s),
             desired_rate: LowPass::new(config.displacement_rate_time_constant_s),
             last_position_m: None,
-            last_desired_m3_per_rev: None,
+            last_slow: None,
             displacement_m3_per_rev: 0.0,
             config,
             terms: Terms::default(),
@@ -392,7 +456,7 @@ impl Controller for SingularPerturbation {
         self.velocity.reset();
         self.desired_rate.reset();
         self.last_position_m = None;
-        self.last_desired_m3_per_rev = None;
+        self.last_slow = None;
         self.displacement_m3_per_rev = 0.0;
         self.terms = Terms::default();
     }
@@ -410,14 +474,34 @@ impl Controller for SingularPerturbation {
             .config
             .velocity_lead_s
             .unwrap_or_else(|| self.flow_path_lag_s(dt_s));
-        let slow = slow_manifold(&self.nominal, &self.config, x, velocity, reference, omega, lead);
+        let pressure_difference = measurement.pressure_a_pa - measurement.pressure_b_pa;
+        let slow = slow_manifold(
+            &self.nominal,
+            &self.config,
+            x,
+            velocity,
+            reference,
+            omega,
+            lead,
+            pressure_difference,
+        );
         let d_max = self.nominal.max_displacement_m3_per_rev;
         let desired = slow.desired_displacement_m3_per_rev;
-        let desired_difference = match self.last_desired_m3_per_rev {
-            Some(last) if dt_s > 0.0 => (desired - last) / dt_s,
+        let desired_difference = match self.last_slow {
+            Some((last, last_omega)) if dt_s > 0.0 => {
+                // At this period's A_f: a change of the high line is a step, not a rate.
+                let last_desired = desired_displacement(
+                    &self.nominal,
+                    last.desired_pressure_pa,
+                    slow.flow_area_m2,
+                    last.flow_velocity_m_per_s,
+                    last_omega,
+                );
+                (desired - last_desired) / dt_s
+            }
             _ => 0.0,
         };
-        self.last_desired_m3_per_rev = Some(desired);
+        self.last_slow = Some((slow, omega));
         let desired_rate = self.desired_rate.update(desired_difference, dt_s);
         let displacement = self.displacement_m3_per_rev;
         let alpha = self.nominal.pump_rate_per_s;
@@ -463,6 +547,7 @@ impl Controller for SingularPerturbation {
         out.push(("v_dot_m_per_s2", t.slow.v_dot_m_per_s2));
         out.push(("required_force_n", t.slow.required_force_n));
         out.push(("area_m2", t.slow.area_m2));
+        out.push(("flow_area_m2", t.slow.flow_area_m2));
         out.push(("desired_pressure_pa", t.slow.desired_pressure_pa));
         out.push((
             "desired_displacement_m3_per_rev",
@@ -514,7 +599,7 @@ mod tests {
             acceleration_m_per_s2: 0.3,
         };
         let omega = 1000.0 / 60.0;
-        let s = slow_manifold(&nominal, &config, 0.21, 0.05, &r, omega, 0.0);
+        let s = slow_manifold(&nominal, &config, 0.21, 0.05, &r, omega, 0.0, 1e6);
         let a = prior.cylinder.piston_area_m2();
         assert!((s.error_m - 0.01).abs() < 1e-15);
         assert!((s.sliding_m_per_s + 0.01).abs() < 1e-15);
@@ -529,7 +614,7 @@ mod tests {
         assert!((s.desired_displacement_m3_per_rev - d_pd).abs() < 1e-18);
         // With a lead of 20 ms the flow term's velocity moves along the slow manifold,
         // ẋ + τ·(v̇ − k·s_l) = 0.05 + 0.02·(0.5 + 0.04); P_d is unchanged.
-        let led = slow_manifold(&nominal, &config, 0.21, 0.05, &r, omega, 0.02);
+        let led = slow_manifold(&nominal, &config, 0.21, 0.05, &r, omega, 0.02, 1e6);
         assert_eq!(led.desired_pressure_pa, s.desired_pressure_pa);
         let d_led = (c_l * 1044.665 / a + a * (0.05 + 0.02 * 0.54)) / omega;
         assert!((led.desired_displacement_m3_per_rev - d_led).abs() < 1e-18);
@@ -641,11 +726,81 @@ mod tests {
             velocity_m_per_s: 0.0,
             acceleration_m_per_s2: -1.0,
         };
-        let s = slow_manifold(&nominal, &config, 0.2, 0.0, &r, 1000.0 / 60.0, 0.0);
+        let s = slow_manifold(&nominal, &config, 0.2, 0.0, &r, 1000.0 / 60.0, 0.0, -1e5);
         let a2 = prior.cylinder.annulus_area_m2();
         assert_eq!(s.area_m2, a2);
         let return_force = (prior.cylinder.piston_area_m2() - a2) * prior.valves.charge_pressure_pa;
         assert!((s.desired_pressure_pa - (-15.0 - return_force) / a2).abs() < 1e-6);
+    }
+
+    #[test]
+    fn flow_term_takes_the_area_of_the_line_that_is_high() {
+        // Testbed with 81.6 kg added, on the reference while it retracts at 0.1 m/s: F_req ≥
+        // (A1 − A2)·P_r, so the force asks for line A (A = A1, P_d > 0) whatever the pressures
+        // say; the flow term takes A1 while p_a − p_b ≥ 0 and A2 while line B is high.
+        let mut prior = valveless_env::config::preset("testbed").unwrap();
+        prior.load.added_mass_kg = 81.6;
+        let nominal = Nominal::from_prior(&prior);
+        let config = SingularPerturbationConfig::default();
+        let r = Reference {
+            position_m: 0.2,
+            velocity_m_per_s: -0.1,
+            acceleration_m_per_s2: 0.0,
+        };
+        let omega = 1000.0 / 60.0;
+        let (a1, a2) = (prior.cylinder.piston_area_m2(), prior.cylinder.annulus_area_m2());
+        let a_high = slow_manifold(&nominal, &config, 0.2, -0.1, &r, omega, 0.015, 2e5);
+        let b_high = slow_manifold(&nominal, &config, 0.2, -0.1, &r, omega, 0.015, -2e5);
+        for s in [&a_high, &b_high] {
+            assert_eq!(s.area_m2, a1);
+            assert_eq!(s.desired_pressure_pa, a_high.desired_pressure_pa);
+            assert!(s.desired_pressure_pa > 0.0);
+        }
+        assert_eq!((a_high.flow_area_m2, b_high.flow_area_m2), (a1, a2));
+        let c_l = 9.5e-12 + 1e-13;
+        for (s, area) in [(&a_high, a1), (&b_high, a2)] {
+            let d_pd = (c_l * s.desired_pressure_pa + area * s.flow_velocity_m_per_s) / omega;
+            assert!((s.desired_displacement_m3_per_rev - d_pd).abs() < 1e-18);
+        }
+    }
+
+    #[test]
+    fn a_change_of_the_high_line_is_a_step_of_d_pd_and_no_rate() {
+        // The rod on a ramp reference at 0.05 m/s, line A high, until the velocity filter has
+        // settled (Ḋ_pd → 0); then the pressures report line B high. D_pd steps by
+        // (A2 − A1)·ẋ/ω, and Ḋ_pd stays at zero instead of that step over one period.
+        let prior = valveless_env::config::preset("testbed").unwrap();
+        let mut sp = SingularPerturbation::new(SingularPerturbationConfig::default(), &prior).unwrap();
+        let dt = 0.02;
+        let p0 = prior.valves.charge_pressure_pa;
+        let update = |sp: &mut SingularPerturbation, k: usize, b_high: bool| {
+            let t = k as f64 * dt;
+            let m = Measurement {
+                position_m: 0.2 + 0.05 * t,
+                pressure_a_pa: if b_high { p0 } else { p0 + 5e5 },
+                pressure_b_pa: if b_high { p0 + 5e5 } else { p0 },
+                shaft_speed_rpm: 1000.0,
+                ..Measurement::default()
+            };
+            let r = Reference {
+                position_m: 0.2 + 0.05 * t,
+                velocity_m_per_s: 0.05,
+                acceleration_m_per_s2: 0.0,
+            };
+            sp.update(&m, &r, dt);
+        };
+        for k in 0..100 {
+            update(&mut sp, k, false);
+        }
+        let before = diagnostic(&sp, "desired_displacement_m3_per_rev");
+        assert!(diagnostic(&sp, "desired_displacement_rate_m3_per_rev_s").abs() < 1e-15);
+        update(&mut sp, 100, true);
+        let (a1, a2) = (prior.cylinder.piston_area_m2(), prior.cylinder.annulus_area_m2());
+        let step = diagnostic(&sp, "desired_displacement_m3_per_rev") - before;
+        assert!((step - (a2 - a1) * 0.05 / (1000.0 / 60.0)).abs() < 1e-12, "{step}");
+        assert_eq!(diagnostic(&sp, "flow_area_m2"), a2);
+        let rate = diagnostic(&sp, "desired_displacement_rate_m3_per_rev_s");
+        assert!(rate.abs() < 1e-6 * step.abs() / dt, "{rate} against {}", step / dt);
     }
 
     #[test]
