@@ -316,11 +316,6 @@ impl Plant {
         self.external_force_n = force_n;
     }
 
-    /// The external force F_ext [N].
-    pub fn external_force_n(&self) -> f64 {
-        self.external_force_n
-    }
-
     /// The energy account since the last reset.
     pub fn energy(&self) -> &EnergyAccount {
         &self.energy
@@ -340,13 +335,6 @@ impl Plant {
     /// All flows at state `s` (DESIGN §2.2).
     pub fn flows(&self, s: &PlantState) -> Flows {
         self.circuit.flows(s, self.full_pump_flow_m3_per_s)
-    }
-
-    /// The net force on the rod at state `s` apart from friction, viscous damping and end stops,
-    /// A1·p_a − A2·p_b − m·g − F_ext [N]: what the seal holds while the rod sticks.
-    pub fn applied_force_n(&self, s: &PlantState) -> f64 {
-        self.circuit
-            .applied_force(s.pressure_a_pa, s.pressure_b_pa, self.external_force_n)
     }
 
     /// Advances the plant by one control period `dt_s` with `command` held (ZOH). Non-finite
