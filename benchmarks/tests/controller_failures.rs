@@ -8,7 +8,9 @@
 //!   on a stiff-fluid plant that keeps only the flow balance of the high line.
 //! - `hybrid+vl` (§7.4): on `critical-mass-68kg` some noise seeds leave an estimate with which
 //!   the certainty-equivalence loop is unstable (module doc of `hybrid`, "Near the critical mass
-//!   with `vl`"). Checked against the closed-loop polynomial of the law on the nominal model.
+//!   with `vl`"). Checked against the closed-loop polynomial of the law on the nominal model,
+//!   with the default projection (the clamp) and with the P⁻¹-weighted one, which keeps it
+//!   stable on every seed.
 
 use valveless_bench::bench::run_one;
 use valveless_bench::suite::Suite;
@@ -136,76 +138,131 @@ fn sp_flow_area_margin_lies_below_the_ratio_of_the_two_areas() {
     assert!(wrong > 50e-3, "{wrong}");
 }
 
-#[test]
-fn hybrid_vl_hits_the_end_stop_only_after_its_estimate_makes_the_loop_unstable() {
-    // The module doc of `hybrid`, "Near the critical mass with `vl`": on critical-mass-68kg the
-    // estimate of some noise seeds reaches the prior box's bound |f| = b/2 as the rod accelerates
-    // out of the stall; with the box clamp â and b̂ then drift until the certainty-equivalence
-    // loop on the nominal model, s² + c1·s + c0 with c1 = a + (b/b̂)·(2p − â) and
-    // c0 = (b/b̂)·p², has c1 < 0: a real pole in the right half plane. Seeds 2 and 11 do this
-    // and run into the top end stop after it; the others keep c1 above 4 1/s and no event.
+/// One episode of `hybrid+vl` (configuration `config`) on critical-mass-68kg, noise seed `seed`.
+struct CriticalMassRun {
+    /// When f̂ first sat on the prior box's bound |f| = b/2 [s].
+    on_bound: Option<f64>,
+    /// When c1 of the certainty-equivalence loop on the nominal model first turned negative [s].
+    unstable: Option<f64>,
+    /// When the rod first hit an end stop [s].
+    end_stop: Option<f64>,
+    /// The least c1 [1/s] with the â, b̂ it came from.
+    least_c1: (f64, f64, f64),
+    /// c0 = (b/b̂)·p² at the least c1 [1/s²].
+    c0: f64,
+}
+
+fn critical_mass_68kg_run(seed: u64, config: &serde_json::Value) -> CriticalMassRun {
     let suite = suite();
     let scenario = &suite.scenario("critical-mass-68kg").unwrap().scenario;
     let p = HybridConfig::default().error_pole_rad_per_s;
-    for seed in [1, 2, 3, 4, 5, 11] {
-        let episode = scenario.sample(seed).unwrap();
-        let nominal = ModelEstimate::nominal(&episode.nominal, ModelOrder::Second).unwrap();
-        let (a, b) = (nominal.a[0], nominal.b);
-        let mut controller = make("hybrid+vl", &episode.nominal, &serde_json::Value::Null).unwrap();
-        let mut env = Env::new(episode);
-        env.reset();
-        controller.reset();
-        let mut observation = *env.observation();
-        let mut diagnostics = Vec::new();
-        let (mut on_bound, mut unstable, mut end_stop) = (None, None, None);
-        let mut least_c1 = (f64::INFINITY, 0.0, 0.0);
-        loop {
-            let command = controller.update(&observation.measurement, &observation.reference, env.period_s());
-            diagnostics.clear();
-            controller.diagnostics(&mut diagnostics);
-            let get = |name: &str| diagnostics.iter().find(|(n, _)| *n == name).unwrap().1;
-            let (a_hat, b_hat, f_hat) = (get("a_hat"), get("b_hat"), get("f_hat"));
-            let c1 = a + b / b_hat * (2.0 * p - a_hat);
-            let t = observation.measurement.time_s;
-            if (f_hat.abs() - 0.5 * b).abs() < 1e-9 {
-                on_bound.get_or_insert(t);
-            }
-            if c1 < 0.0 {
-                unstable.get_or_insert(t);
-            }
-            if c1 < least_c1.0 {
-                least_c1 = (c1, a_hat, b_hat);
-            }
-            let step = env.step(&command).unwrap();
-            if step.summary.events.end_stop {
-                end_stop.get_or_insert(t);
-            }
-            observation = step.observation;
-            if step.finished {
-                break;
-            }
+    let episode = scenario.sample(seed).unwrap();
+    let nominal = ModelEstimate::nominal(&episode.nominal, ModelOrder::Second).unwrap();
+    let (a, b) = (nominal.a[0], nominal.b);
+    let mut controller = make("hybrid+vl", &episode.nominal, config).unwrap();
+    let mut env = Env::new(episode);
+    env.reset();
+    controller.reset();
+    let mut observation = *env.observation();
+    let mut diagnostics = Vec::new();
+    let (mut on_bound, mut unstable, mut end_stop) = (None, None, None);
+    let mut least_c1 = (f64::INFINITY, 0.0, 0.0);
+    loop {
+        let command = controller.update(&observation.measurement, &observation.reference, env.period_s());
+        diagnostics.clear();
+        controller.diagnostics(&mut diagnostics);
+        let get = |name: &str| diagnostics.iter().find(|(n, _)| *n == name).unwrap().1;
+        let (a_hat, b_hat, f_hat) = (get("a_hat"), get("b_hat"), get("f_hat"));
+        // The error polynomial s² + c1·s + c0 of the law of (â, b̂) on s(s + a)·y = b·u + f.
+        let c1 = a + b / b_hat * (2.0 * p - a_hat);
+        let t = observation.measurement.time_s;
+        if (f_hat.abs() - 0.5 * b).abs() < 1e-9 {
+            on_bound.get_or_insert(t);
         }
-        let (c1, a_hat, b_hat) = least_c1;
-        let c0 = b / b_hat * p * p;
+        if c1 < 0.0 {
+            unstable.get_or_insert(t);
+        }
+        if c1 < least_c1.0 {
+            least_c1 = (c1, a_hat, b_hat);
+        }
+        let step = env.step(&command).unwrap();
+        if step.summary.events.end_stop {
+            end_stop.get_or_insert(t);
+        }
+        observation = step.observation;
+        if step.finished {
+            break;
+        }
+    }
+    let c0 = b / least_c1.2 * p * p;
+    CriticalMassRun {
+        on_bound,
+        unstable,
+        end_stop,
+        least_c1,
+        c0,
+    }
+}
+
+#[test]
+fn hybrid_vl_with_the_clamp_hits_the_end_stop_only_after_its_estimate_makes_the_loop_unstable() {
+    // The module doc of `hybrid`, "Near the critical mass with `vl`": with the default projection
+    // (the clamp), on critical-mass-68kg the estimate of some noise seeds reaches the prior box's
+    // bound |f| = b/2 as the rod accelerates out of the stall; â and b̂ then drift until the
+    // certainty-equivalence loop on the nominal model, s² + c1·s + c0 with
+    // c1 = a + (b/b̂)·(2p − â) and c0 = (b/b̂)·p², has c1 < 0: a real pole in the right half
+    // plane. Seeds 2 and 11 do this and run into the top end stop after it; the others keep c1
+    // above 4 1/s and no event.
+    for seed in [1, 2, 3, 4, 5, 11] {
+        let run = critical_mass_68kg_run(seed, &serde_json::Value::Null);
+        let (c1, a_hat, b_hat) = run.least_c1;
         let pole = if c1 < 0.0 {
-            (-c1 + (c1 * c1 - 4.0 * c0).max(0.0).sqrt()) / 2.0
+            (-c1 + (c1 * c1 - 4.0 * run.c0).max(0.0).sqrt()) / 2.0
         } else {
             f64::NAN
         };
         println!(
-            "seed {seed}: f̂ on the bound from {on_bound:?} s, c1 < 0 from {unstable:?} s, least c1 \
-             {c1:.1} 1/s (â = {a_hat:.2}, b̂ = {b_hat:.3}, pole {pole:.1} 1/s), end stop from {end_stop:?} s"
+            "seed {seed}: f̂ on the bound from {:?} s, c1 < 0 from {:?} s, least c1 {c1:.1} 1/s \
+             (â = {a_hat:.2}, b̂ = {b_hat:.3}, pole {pole:.1} 1/s), end stop from {:?} s",
+            run.on_bound, run.unstable, run.end_stop
         );
-        match end_stop {
+        match run.end_stop {
             Some(hit) => {
-                let (bound, unstable) = (on_bound.unwrap(), unstable.unwrap());
+                let (bound, unstable) = (run.on_bound.unwrap(), run.unstable.unwrap());
                 assert!(bound < unstable && unstable < hit, "seed {seed}");
                 assert!(pole > 10.0, "seed {seed}: {pole}");
             }
             None => {
-                assert!(on_bound.is_none() && c1 > 4.0, "seed {seed}: {c1}");
+                assert!(run.on_bound.is_none() && c1 > 4.0, "seed {seed}: {c1}");
             }
         }
-        assert_eq!(end_stop.is_some(), [2, 11].contains(&seed), "seed {seed}");
+        assert_eq!(run.end_stop.is_some(), [2, 11].contains(&seed), "seed {seed}");
     }
+}
+
+#[test]
+fn hybrid_vl_with_the_weighted_projection_keeps_the_loop_stable_near_the_critical_mass() {
+    // The same scenario with `rls.projection_norm = "inverse-covariance"`: when f̂ reaches its
+    // bound, the P⁻¹-weighted projection moves the correlated â and b̂ to the constrained fit
+    // instead of leaving them to drift. No seed of 1–20 hits an end stop, and c1 of the loop
+    // on the nominal model stays positive throughout, above 4 1/s (measured: ≥ 4.7 1/s), on
+    // the seeds whose f̂ reaches the bound (2, 11 and 16) as on the others.
+    let config = serde_json::json!({"hybrid": {"rls": {"projection_norm": "inverse-covariance"}}});
+    let mut on_bound = Vec::new();
+    for seed in 1..=20 {
+        let run = critical_mass_68kg_run(seed, &config);
+        let (c1, a_hat, b_hat) = run.least_c1;
+        println!(
+            "seed {seed}: f̂ on the bound from {:?} s, least c1 {c1:.1} 1/s (â = {a_hat:.2}, \
+             b̂ = {b_hat:.3}, c0 = {:.1} 1/s²), end stop from {:?} s",
+            run.on_bound, run.c0, run.end_stop
+        );
+        assert!(run.end_stop.is_none(), "seed {seed}: end stop at {:?} s", run.end_stop);
+        assert!(run.unstable.is_none() && c1 > 4.0, "seed {seed}: c1 = {c1}");
+        if run.on_bound.is_some() {
+            on_bound.push(seed);
+        }
+    }
+    println!("f̂ on its bound: seeds {on_bound:?}");
+    assert!(on_bound.contains(&2) && on_bound.contains(&11), "{on_bound:?}");
 }

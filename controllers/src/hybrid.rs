@@ -117,7 +117,16 @@
 //! +20 1/s (+30 1/s) on the nominal model. The demand goes to full displacement and the rod
 //! hits the stop 0.3 s after c1 turned negative. The seeds whose f̂ stays off the bound keep
 //! c1 ≥ 4.8 1/s. `hybrid` alone passes all 20 seeds there (it oscillates: the limit cycle near
-//! the critical mass that `vl` removes). Checked in `benchmarks/tests/controller_failures.rs`.
+//! the critical mass that `vl` removes).
+//!
+//! With `rls.projection_norm = "inverse-covariance"` (the P⁻¹-weighted projection) f̂ still
+//! reaches its bound on seeds 2, 11 and 16, but the projection moves â and b̂ with it to the
+//! constrained fit: no seed of 1–20 hits an end stop and c1 stays ≥ 4.7 1/s on all of them; on
+//! the `thesis-v1` leaderboard (5 seeds) `hybrid+vl` then has no failed run and scores 71.1
+//! instead of 70.1. It is not the default because the third-order identifier
+//! (`benchmarks/tests/thesis_hybrid.rs`, Figs. 7.25–7.26) then settles to spreads of 12%, below
+//! the 20% that test requires (35–50% with the clamp). Both checked in
+//! `benchmarks/tests/controller_failures.rs`.
 //!
 //! # Diagnostics
 //!

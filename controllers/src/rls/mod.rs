@@ -80,14 +80,32 @@
 //! tr P ≤ `max_trace`; covariance resetting (P ← P(0) when tr P exceeds the limit) is the
 //! alternative. Both apply after the update and act identically in both forms.
 //!
-//! **Parameter projection** ([`Projection`]): after each update, θ̂ is clamped component-wise onto
-//! the box lower ≤ θ ≤ upper, i.e. the Euclidean projection onto the box; P is left as is. The
-//! projection that keeps the convergence properties of RLS is the one in the P⁻¹-weighted norm,
-//! argmin over the box of (θ − θ̂)ᵀP⁻¹(θ − θ̂) (a small quadratic program): it never increases the
-//! P⁻¹-weighted distance to a θ* inside the box, on which the proofs rest. The two coincide when P
-//! is diagonal (or the clamped parameters are uncorrelated with the others in P); otherwise the
-//! weighted projection also moves the correlated parameters, and the clamp, which does not, can
-//! increase that distance, although never the Euclidean one.
+//! **Parameter projection** ([`Projection`], [`ProjectionNorm`]): after each update that leaves θ̂
+//! outside the box lower ≤ θ ≤ upper, θ̂ is taken back onto it; P is left as is. By default
+//! ([`ProjectionNorm::Euclidean`]) it is clamped component-wise, the Euclidean projection onto the
+//! box. The projection that keeps the convergence properties of RLS is the one in the
+//! P⁻¹-weighted norm ([`ProjectionNorm::InverseCovariance`]), argmin over the box of
+//! (θ − θ̂)ᵀP⁻¹(θ − θ̂): it never increases the P⁻¹-weighted distance to a θ* inside the box, on
+//! which the proofs rest. The two coincide when P is diagonal (or the clamped parameters are
+//! uncorrelated with the others in P); otherwise the weighted projection also moves the correlated
+//! parameters, and the clamp, which does not, can increase that distance (in 12% of random cases
+//! of the test `weighted_projection_never_increases_the_weighted_distance_to_a_point_in_the_box`),
+//! although never the Euclidean one.
+//!
+//! The weighted projection is a small quadratic program, solved by an active set C of
+//! components held at a bound. With θ_C fixed, the minimizer over the free components F is
+//!
+//! ```text
+//! θ_F = θ̂_F + P_FC·z,   P_CC·z = θ_C − θ̂_C
+//! ```
+//!
+//! and z = P⁻¹(θ − θ̂) on C (zero on F) holds the Lagrange multipliers of the fixed bounds. C starts
+//! as the components outside the box; each step adds the free components that left it, or else
+//! releases the fixed one whose multiplier has the wrong sign (z < 0 at a lower bound, > 0 at an
+//! upper one), until neither happens: the KKT point, the unique minimizer. The square-root form
+//! forms P = S·Sᵀ for it (only when θ̂ left the box). If a P_CC is numerically singular (a Cholesky
+//! pivot below 10⁻¹² of its largest diagonal entry) or C has not settled after 4N steps, the
+//! clamp stands in. No allocation; at most 4N + 1 Cholesky factorizations of at most N × N.
 //!
 //! # Bad input and numerical breakdown
 //!
@@ -161,7 +179,7 @@ pub struct Update {
     pub skipped: bool,
     /// The covariance bound acted on this update (P scaled or reset).
     pub covariance_bounded: bool,
-    /// The projection clamped at least one parameter on this update.
+    /// θ̂ left the projection box on this update and was projected back onto it.
     pub projected: bool,
 }
 
@@ -353,6 +371,21 @@ pub struct Projection {
     pub upper: Vec<f64>,
 }
 
+/// The norm in which [`Projection`] takes θ̂ back onto its box (module doc, "Parameter
+/// projection").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProjectionNorm {
+    /// The Euclidean norm: each parameter clamped to its interval, the others untouched
+    /// (default).
+    #[default]
+    Euclidean,
+    /// The P⁻¹-weighted norm: argmin over the box of (θ − θ̂)ᵀP⁻¹(θ − θ̂), which also moves
+    /// the parameters correlated in P with a clamped one, and never increases the P⁻¹-weighted
+    /// distance to a θ* inside the box.
+    InverseCovariance,
+}
+
 /// Configuration of an RLS estimator ([`Rls::from_config`], [`StandardRls::from_config`],
 /// [`SquareRootRls::from_config`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -375,6 +408,9 @@ pub struct RlsConfig {
     pub dead_zone: DeadZone,
     /// Box for θ̂; default none.
     pub projection: Option<Projection>,
+    /// The norm of the projection onto `projection`'s box: `"euclidean"` (default, the clamp) or
+    /// `"inverse-covariance"` (P⁻¹-weighted). Without `projection` it has no effect.
+    pub projection_norm: ProjectionNorm,
 }
 
 impl Default for RlsConfig {
@@ -387,6 +423,7 @@ impl Default for RlsConfig {
             covariance_bound: CovarianceBound::default(),
             dead_zone: DeadZone::None,
             projection: None,
+            projection_norm: ProjectionNorm::Euclidean,
         }
     }
 }
@@ -478,6 +515,7 @@ struct Common<const N: usize> {
     weighting: Weighting<N>,
     /// (lower, upper).
     projection: Option<([f64; N], [f64; N])>,
+    projection_norm: ProjectionNorm,
     /// ρ of the relative dead zone.
     rho: f64,
     last: Update,
@@ -607,6 +645,7 @@ impl<const N: usize> Common<N> {
             bound: config.covariance_bound,
             weighting,
             projection,
+            projection_norm: config.projection_norm,
             rho: 0.0,
             last: Update::default(),
         };
@@ -695,19 +734,166 @@ impl<const N: usize> Common<N> {
         })
     }
 
-    /// Clamps `parameters` onto the box; true if any moved.
-    fn project(&self, parameters: &mut [f64; N]) -> bool {
+    /// Projects `parameters` (θ̂ after the update) onto the box in the configured norm; for
+    /// [`ProjectionNorm::InverseCovariance`], `covariance` gives the P(n) of the same update (its
+    /// symmetric part is used; called only when θ̂ left the box), and the clamp stands in when
+    /// [`weighted_projection`] gives up. True if θ̂ was outside the box.
+    fn project(&self, parameters: &mut [f64; N], covariance: impl FnOnce() -> [[f64; N]; N]) -> bool {
         let Some((lower, upper)) = &self.projection else {
             return false;
         };
-        let mut moved = false;
-        for i in 0..N {
-            let p = parameters[i].clamp(lower[i], upper[i]);
-            moved |= p != parameters[i];
-            parameters[i] = p;
+        if (0..N).all(|i| lower[i] <= parameters[i] && parameters[i] <= upper[i]) {
+            return false;
         }
-        moved
+        *parameters = match self.projection_norm {
+            ProjectionNorm::Euclidean => None,
+            ProjectionNorm::InverseCovariance => weighted_projection(parameters, &covariance(), lower, upper),
+        }
+        .unwrap_or_else(|| clamp(parameters, lower, upper));
+        true
     }
+}
+
+/// θ̂ clamped component-wise onto the box: the Euclidean projection.
+fn clamp<const N: usize>(estimate: &[f64; N], lower: &[f64; N], upper: &[f64; N]) -> [f64; N] {
+    let mut theta = *estimate;
+    for i in 0..N {
+        theta[i] = theta[i].clamp(lower[i], upper[i]);
+    }
+    theta
+}
+
+/// argmin over the box lower ≤ θ ≤ upper of (θ − θ̂)ᵀP⁻¹(θ − θ̂), by an active set C of
+/// components held at a bound ("Parameter projection" in the module doc).
+///
+/// With θ_C fixed, the minimizer over the free components F is θ_F = θ̂_F + P_FC·z with
+/// P_CC·z = θ_C − θ̂_C, and z is also the gradient P⁻¹(θ − θ̂) on C (it vanishes on F): the
+/// Lagrange multiplier of each fixed bound, which must be ≥ 0 at a lower bound and ≤ 0 at an upper
+/// one. Each step either adds the free components that left the box, at the bound they crossed,
+/// or, when none did, releases the fixed component whose multiplier has the wrong sign by the
+/// most; with none either, θ satisfies the KKT conditions of this strictly convex problem and is
+/// its unique minimizer. `None` if a P_CC has a Cholesky pivot below 10⁻¹² of its largest diagonal
+/// entry (numerically singular) or the set has not settled after 4N steps; the caller then clamps.
+fn weighted_projection<const N: usize>(
+    estimate: &[f64; N],
+    p: &[[f64; N]; N],
+    lower: &[f64; N],
+    upper: &[f64; N],
+) -> Option<[f64; N]> {
+    // fixed[i]: the bound component i is held at, if it is in C.
+    let mut fixed: [Option<f64>; N] = [None; N];
+    let mut theta = *estimate;
+    let mut z = [0.0f64; N];
+    for _ in 0..=4 * N {
+        let mut added = false;
+        for i in 0..N {
+            if fixed[i].is_none() {
+                if theta[i] < lower[i] {
+                    fixed[i] = Some(lower[i]);
+                    added = true;
+                } else if theta[i] > upper[i] {
+                    fixed[i] = Some(upper[i]);
+                    added = true;
+                }
+            }
+        }
+        if !added {
+            // Round-off in z must not release a component that belongs in C.
+            let tolerance = 1e-10 * z.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            let mut release = None;
+            let mut worst = tolerance;
+            for i in 0..N {
+                let Some(bound) = fixed[i] else { continue };
+                let wrong = if lower[i] == upper[i] {
+                    0.0
+                } else if bound == lower[i] {
+                    -z[i]
+                } else {
+                    z[i]
+                };
+                if wrong > worst {
+                    (release, worst) = (Some(i), wrong);
+                }
+            }
+            match release {
+                None => return Some(theta),
+                Some(i) => fixed[i] = None,
+            }
+        }
+        (theta, z) = fixed_minimizer(estimate, p, &fixed)?;
+    }
+    None
+}
+
+/// The minimizer θ of (θ − θ̂)ᵀP⁻¹(θ − θ̂) with the components of C (`fixed`) at their values,
+/// and the multipliers z (zero off C); `None` if P_CC is numerically singular or θ not finite.
+fn fixed_minimizer<const N: usize>(
+    estimate: &[f64; N],
+    p: &[[f64; N]; N],
+    fixed: &[Option<f64>; N],
+) -> Option<([f64; N], [f64; N])> {
+    let sym = |i: usize, j: usize| 0.5 * (p[i][j] + p[j][i]);
+    // The indices of C, their count m, and the Cholesky factor L of P_CC (m × m, top left).
+    let mut c = [0usize; N];
+    let mut m = 0;
+    for i in 0..N {
+        if fixed[i].is_some() {
+            c[m] = i;
+            m += 1;
+        }
+    }
+    let largest = (0..m).fold(0.0f64, |x, a| x.max(sym(c[a], c[a])));
+    let mut l = [[0.0; N]; N];
+    for j in 0..m {
+        let mut d = sym(c[j], c[j]);
+        for k in 0..j {
+            d -= l[j][k] * l[j][k];
+        }
+        if !(d > 1e-12 * largest && d.is_finite()) {
+            return None;
+        }
+        let ljj = d.sqrt();
+        l[j][j] = ljj;
+        for i in j + 1..m {
+            let mut s = sym(c[i], c[j]);
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            l[i][j] = s / ljj;
+        }
+    }
+    // L·Lᵀ·w = θ_C − θ̂_C.
+    let mut w = [0.0; N];
+    for a in 0..m {
+        let mut s = fixed[c[a]].unwrap_or(0.0) - estimate[c[a]];
+        for k in 0..a {
+            s -= l[a][k] * w[k];
+        }
+        w[a] = s / l[a][a];
+    }
+    for a in (0..m).rev() {
+        let mut s = w[a];
+        for k in a + 1..m {
+            s -= l[k][a] * w[k];
+        }
+        w[a] = s / l[a][a];
+    }
+    let mut z = [0.0; N];
+    for a in 0..m {
+        z[c[a]] = w[a];
+    }
+    let mut theta = *estimate;
+    for i in 0..N {
+        match fixed[i] {
+            Some(bound) => theta[i] = bound,
+            None => {
+                for a in 0..m {
+                    theta[i] += sym(i, c[a]) * w[a];
+                }
+            }
+        }
+    }
+    theta.iter().all(|x| x.is_finite()).then_some((theta, z))
 }
 
 fn array_of<const N: usize>(values: &[f64], field: &str) -> Result<[f64; N], RlsError> {

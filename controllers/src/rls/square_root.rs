@@ -111,7 +111,7 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
                 }
             }
         }
-        update.projected = c.project(&mut parameters);
+        update.projected = c.project(&mut parameters, || product(&factor));
 
         check_finite(&parameters, "updated parameter θ")?;
         check_finite_matrix(&factor, "updated covariance factor S")?;
@@ -134,16 +134,7 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
     }
 
     fn covariance(&self) -> [[f64; N]; N] {
-        let s = &self.factor;
-        let mut p = [[0.0; N]; N];
-        for i in 0..N {
-            for j in 0..N {
-                for k in 0..=i.min(j) {
-                    p[i][j] += s[i][k] * s[j][k];
-                }
-            }
-        }
-        p
+        product(&self.factor)
     }
 
     fn covariance_trace(&self) -> f64 {
@@ -165,6 +156,19 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
         self.initial_factor = s0;
         Ok(())
     }
+}
+
+/// P = S·Sᵀ for a lower-triangular S.
+fn product<const N: usize>(s: &[[f64; N]; N]) -> [[f64; N]; N] {
+    let mut p = [[0.0; N]; N];
+    for i in 0..N {
+        for j in 0..N {
+            for k in 0..=i.min(j) {
+                p[i][j] += s[i][k] * s[j][k];
+            }
+        }
+    }
+    p
 }
 
 /// ‖S‖_F² = tr(S·Sᵀ).

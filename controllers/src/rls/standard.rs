@@ -100,7 +100,7 @@ impl<const N: usize> Estimator<N> for StandardRls<N> {
                 }
             }
         }
-        update.projected = c.project(&mut parameters);
+        update.projected = c.project(&mut parameters, || covariance);
 
         check_finite(&parameters, "updated parameter θ")?;
         check_finite_matrix(&covariance, "updated covariance P")?;

@@ -765,3 +765,209 @@ fn reset_checks_the_initial_covariance() {
         assert_eq!(rls.predict(&[1.0, 1.0, 1.0]), 6.0);
     }
 }
+
+/// (θ − θ*)ᵀP⁻¹(θ − θ*) through the Cholesky factor of P.
+fn weighted_distance_sq<const N: usize>(p: &[[f64; N]; N], theta: &[f64; N], target: &[f64; N]) -> f64 {
+    let l = cholesky(p, "test").unwrap();
+    let mut w = [0.0; N];
+    for i in 0..N {
+        let mut s = theta[i] - target[i];
+        for k in 0..i {
+            s -= l[i][k] * w[k];
+        }
+        w[i] = s / l[i][i];
+    }
+    dot(&w, &w)
+}
+
+/// A random symmetric positive definite P = L·Lᵀ with correlations up to ±1 and a condition
+/// number up to about 10⁴.
+fn random_covariance(rng: &mut XorShift) -> [[f64; 3]; 3] {
+    let mut l = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..i {
+            l[i][j] = rng.uniform();
+        }
+        l[i][i] = 0.01 + rng.uniform().abs();
+    }
+    let mut p = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            for k in 0..3 {
+                p[i][j] += l[i][k] * l[j][k];
+            }
+        }
+    }
+    p
+}
+
+/// The minimizer of the P⁻¹-weighted distance over the box by enumeration: every assignment of
+/// each component to free, lower or upper whose minimizer lies in the box, the least of them.
+fn projection_by_enumeration(estimate: &[f64; 3], p: &[[f64; 3]; 3], lower: &[f64; 3], upper: &[f64; 3]) -> [f64; 3] {
+    let mut best = (f64::INFINITY, *estimate);
+    for code in 0..27 {
+        let mut fixed = [None; 3];
+        let mut digits = code;
+        for i in 0..3 {
+            fixed[i] = [None, Some(lower[i]), Some(upper[i])][digits % 3];
+            digits /= 3;
+        }
+        let Some((theta, _)) = fixed_minimizer(estimate, p, &fixed) else {
+            continue;
+        };
+        let inside = (0..3).all(|i| lower[i] - 1e-12 <= theta[i] && theta[i] <= upper[i] + 1e-12);
+        let distance = weighted_distance_sq(p, &theta, estimate);
+        if inside && distance < best.0 {
+            best = (distance, theta);
+        }
+    }
+    best.1
+}
+
+/// The module doc, "Parameter projection": the P⁻¹-weighted projection never increases the
+/// P⁻¹-weighted distance to a θ* inside the box, and it is the minimizer over the box (checked
+/// against an enumeration of all 27 active sets). 10⁴ random P, θ̂ (each component outside its
+/// interval [−1, 1] with probability ~1/2) and θ*. The anti-test: the clamp increases that
+/// distance in some cases (measured: 1165 of 10⁴), by up to a factor 2164.
+#[test]
+fn weighted_projection_never_increases_the_weighted_distance_to_a_point_in_the_box() {
+    let (lower, upper) = ([-1.0; 3], [1.0; 3]);
+    let mut rng = XorShift(29);
+    let (mut clamp_worse, mut clamp_ratio) = (0, 1.0f64);
+    for case in 0..10_000 {
+        let p = random_covariance(&mut rng);
+        let estimate = [0.0; 3].map(|_: f64| 2.0 * rng.uniform());
+        let target = [0.0; 3].map(|_: f64| rng.uniform());
+        let projected = weighted_projection(&estimate, &p, &lower, &upper).unwrap();
+        assert!(in_box(&projected, &lower, &upper), "case {case}: {projected:?}");
+        let before = weighted_distance_sq(&p, &estimate, &target);
+        let after = weighted_distance_sq(&p, &projected, &target);
+        assert!(after <= before * (1.0 + 1e-9), "case {case}: {after} > {before}");
+        let exact = projection_by_enumeration(&estimate, &p, &lower, &upper);
+        let (found, least) = (
+            weighted_distance_sq(&p, &projected, &estimate),
+            weighted_distance_sq(&p, &exact, &estimate),
+        );
+        assert!(found <= least * (1.0 + 1e-9) + 1e-15, "case {case}: {found} > {least}");
+
+        let clamped = clamp(&estimate, &lower, &upper);
+        let by_clamp = weighted_distance_sq(&p, &clamped, &target);
+        if by_clamp > before * (1.0 + 1e-9) {
+            clamp_worse += 1;
+            clamp_ratio = clamp_ratio.max(by_clamp / before);
+        }
+    }
+    eprintln!("the clamp increased the weighted distance in {clamp_worse} of 10⁴ cases, by up to ×{clamp_ratio:.1}");
+    assert!(clamp_worse > 100);
+}
+
+/// With P diagonal the weighted norm weighs each component alone, so the weighted projection is
+/// the clamp, bit for bit; so it is for a parameter uncorrelated with the clamped ones.
+#[test]
+fn weighted_projection_equals_the_clamp_for_diagonal_covariance() {
+    let (lower, upper) = ([-2.0, 0.0, 0.001], [0.0, 1.0, 1.0]);
+    let mut rng = XorShift(31);
+    for _ in 0..1000 {
+        let p = [
+            [0.1 + rng.uniform().abs(), 0.0, 0.0],
+            [0.0, 1e-3 + rng.uniform().abs(), 0.0],
+            [0.0, 0.0, 1e3 * (0.1 + rng.uniform().abs())],
+        ];
+        let estimate = [3.0 * rng.uniform() - 1.0, 2.0 * rng.uniform(), rng.uniform()];
+        let projected = weighted_projection(&estimate, &p, &lower, &upper).unwrap();
+        assert_eq!(projected, clamp(&estimate, &lower, &upper), "{estimate:?}");
+    }
+    // Only the third parameter is correlated with the first: the second stays where it is.
+    let p = [[1.0, 0.0, 0.5], [0.0, 1.0, 0.0], [0.5, 0.0, 1.0]];
+    let projected = weighted_projection(&[0.5, 0.3, 0.6], &p, &lower, &upper).unwrap();
+    assert_eq!(projected[..2], [0.0, 0.3]);
+    assert!((projected[2] - (0.6 - 0.5 * 0.5)).abs() < 1e-15, "{projected:?}");
+}
+
+/// A parameter inside its interval but correlated in P with one that left the box moves with
+/// it by P_FC·P_CC⁻¹·(θ_C − θ̂_C), the constrained least-squares correction: with correlation
+/// 0.9, θ̂ = [1.5, 0.2] on the box [−1, 1]² becomes [1, 0.2 − 0.9·0.5·(2/1)] = [1, −0.7]. The
+/// clamp leaves 0.2, and its P⁻¹-weighted distance to θ* = [1, −0.7] in the box is
+/// 0.9²/(2²·(1 − 0.9²)) = 1.07 (the conditional variance of θ1 given θ0 is 2²·(1 − 0.9²)),
+/// where the weighted projection's is 0. If moving the correlated parameter would take it out
+/// of its own interval, it is held at that bound as well.
+#[test]
+fn weighted_projection_moves_a_correlated_parameter() {
+    let p = [[1.0, 0.9 * 2.0], [0.9 * 2.0, 4.0]];
+    let (lower, upper) = ([-1.0; 2], [1.0; 2]);
+    let estimate = [1.5, 0.2];
+    let projected = weighted_projection(&estimate, &p, &lower, &upper).unwrap();
+    assert!(
+        (projected[0] - 1.0).abs() < 1e-15 && (projected[1] + 0.7).abs() < 1e-12,
+        "{projected:?}"
+    );
+    let clamped = clamp(&estimate, &lower, &upper);
+    assert_eq!(clamped, [1.0, 0.2]);
+    assert!((weighted_distance_sq(&p, &clamped, &projected) - 0.81 / (4.0 * (1.0 - 0.81))).abs() < 1e-9);
+
+    // θ̂1 = −0.5 would move to −1.4: held at −1 instead, and θ0 then stays at its bound 1.
+    let projected = weighted_projection(&[1.5, -0.5], &p, &lower, &upper).unwrap();
+    assert_eq!(projected, [1.0, -1.0]);
+    // A numerically singular P_CC falls back to the clamp.
+    assert_eq!(
+        weighted_projection(&[1.5, 0.2], &[[0.0, 0.0], [0.0, 1.0]], &lower, &upper),
+        None
+    );
+}
+
+/// Both forms project with the same P (S·Sᵀ in the square-root form) and stay together while
+/// the projection acts on nearly every update: data from θ = [−1.6, 0.62, 0.08] with b's interval
+/// [0.001, 0.06], from φ whose first two components are correlated. They agree to 1e-9
+/// (measured: 7e-15). The clamp of the default norm, run beside them, ends elsewhere (measured:
+/// a1 by 1.4e-3).
+#[test]
+fn both_forms_agree_with_the_weighted_projection() {
+    let projection = Some(Projection {
+        lower: vec![-2.0, 0.0, 0.001],
+        upper: vec![0.0, 1.0, 0.06],
+    });
+    let theta_bad = [-1.6, 0.62, 0.08];
+    let theta0 = [-1.0, 0.5, 0.05];
+    let weighted: RlsConfig = serde_json::from_str(r#"{"projection_norm": "inverse-covariance"}"#).unwrap();
+    assert_eq!(weighted.projection_norm, ProjectionNorm::InverseCovariance);
+    let make = |form, norm| {
+        let cfg = RlsConfig {
+            projection: projection.clone(),
+            projection_norm: norm,
+            ..config(form, 0.98)
+        };
+        Rls::<3>::from_config(&cfg, theta0).unwrap()
+    };
+    let mut standard = make(RlsForm::Standard, ProjectionNorm::InverseCovariance);
+    let mut square_root = make(RlsForm::SquareRoot, ProjectionNorm::InverseCovariance);
+    let mut clamp = make(RlsForm::SquareRoot, ProjectionNorm::Euclidean);
+    let mut rng = XorShift(37);
+    let (mut worst, mut projected) = (0.0f64, 0);
+    for _ in 0..2000 {
+        let common = rng.uniform();
+        let phi = [
+            common + 0.3 * rng.uniform(),
+            common + 0.3 * rng.uniform(),
+            rng.uniform(),
+        ];
+        let y = dot(&phi, &theta_bad);
+        let a = standard.update(&phi, y).unwrap();
+        let b = square_root.update(&phi, y).unwrap();
+        clamp.update(&phi, y).unwrap();
+        assert_eq!(a.projected, b.projected);
+        projected += usize::from(a.projected);
+        for i in 0..3 {
+            let (x, z) = (standard.parameters()[i], square_root.parameters()[i]);
+            worst = worst.max((x - z).abs() / x.abs().max(1e-3));
+        }
+    }
+    let (theta, clamped) = (*square_root.parameters(), *clamp.parameters());
+    eprintln!(
+        "forms differ by {worst:.1e} relative; projected on {projected} of 2000; θ̂ = {theta:?}, \
+         with the clamp {clamped:?}"
+    );
+    assert!(worst < 1e-9, "{worst}");
+    assert!(projected > 1000);
+    assert_eq!((theta[2], clamped[2]), (0.06, 0.06));
+    assert!((theta[0] - clamped[0]).abs() > 1e-4, "{theta:?} vs {clamped:?}");
+}
