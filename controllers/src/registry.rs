@@ -28,6 +28,12 @@ pub fn make(
     if names.len() == 1 {
         return make_one(names[0], prior, config);
     }
+    if let Some((_, name)) = names.iter().enumerate().find(|(k, name)| names[..*k].contains(name)) {
+        return Err(ControllerError::InvalidConfig {
+            controller: spec.into(),
+            message: format!("`{name}` appears twice: each part of a composite acts once"),
+        });
+    }
     let empty = serde_json::Value::Object(Default::default());
     let parts = names
         .iter()
@@ -111,5 +117,13 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(err.contains("unknown field `gain`"), "{err}");
+        let err = make("adaptive+vl+vl", &prior, &serde_json::Value::Null)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("adaptive+vl+vl") && err.contains("`vl` appears twice"),
+            "{err}"
+        );
     }
 }

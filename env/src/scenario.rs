@@ -418,9 +418,9 @@ const DELAY: Slot = Slot {
     key: "delay_periods",
     range: config::Range {
         min: config::schema::Bound::Inclusive(0.0),
-        max: config::schema::Bound::Inclusive(1000.0),
+        max: config::schema::Bound::Inclusive(crate::sensors::MAX_DELAY_PERIODS as f64),
     },
-    why: "a delay is a whole number of control periods",
+    why: "a delay is a whole number of control periods, at most the sensors' buffer",
     whole: true,
 };
 const RANDOMIZE_SLOTS: [&Slot; 10] = [

@@ -45,8 +45,8 @@ pub struct Sensors {
 }
 
 impl Sensors {
-    /// Sensors with `params` and the noise stream of `seed`. A delay above
-    /// [`MAX_DELAY_PERIODS`] is capped to it.
+    /// Sensors with `params` and the noise stream of `seed`. Preset and scenario files refuse a
+    /// delay above [`MAX_DELAY_PERIODS`]; parameters built in code are capped to it.
     pub fn new(params: SensorParams, seed: u64) -> Self {
         Self {
             params: SensorParams {

@@ -480,6 +480,12 @@ fn other_physical_relations_and_ranges_are_checked() {
             &["`sensors.delay_periods` = 0.5", "whole number"],
         ),
         (
+            "sensors",
+            "delay_periods",
+            r#"delay_periods = { value = 17, unit = "1", source = "x y z" }"#,
+            &["`sensors.delay_periods` = 17", "in [0, 16]", "sensors' buffer"],
+        ),
+        (
             "valves",
             "shuttle_model",
             r#"shuttle_model = { value = "idael", source = "x y z" }"#,
@@ -1006,6 +1012,14 @@ fn episode_sizes_derived_from_rate_and_duration_are_bounded_with_an_error() {
     let long = text.replace("duration_s = 40.0", "duration_s = 1e6");
     let e = Scenario::from_toml_str(&long, "long.toml").unwrap_err().to_string();
     assert!(e.contains("duration_s") && e.contains("periods"), "{e}");
+    let delayed = text.replace(
+        "delay_periods = { uniform = [0, 1] }",
+        "delay_periods = { uniform = [0, 100] }",
+    );
+    let e = Scenario::from_toml_str(&delayed, "delayed.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("delay_periods") && e.contains("16"), "{e}");
     let config = TaskConfig {
         preview_steps: 1_000_000_000,
         ..TaskConfig::default()

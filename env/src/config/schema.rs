@@ -318,9 +318,9 @@ pub static SCHEMA: &[FieldInfo] = &[
         kind: FieldKind::Quantity(Dimension::Count),
         range: Range {
             min: Bound::Inclusive(0.0),
-            max: Bound::Inclusive(u32::MAX as f64),
+            max: Bound::Inclusive(crate::sensors::MAX_DELAY_PERIODS as f64),
         },
-        why: "a delay is a whole number of periods",
+        why: "a delay is a whole number of periods, at most the sensors' buffer",
         access: Access::Whole(|p| &mut p.sensors.delay_periods),
     },
 ];
