@@ -8,18 +8,37 @@
 //! [`DIVERGENCE_M`]).
 //!
 //! **Score** (higher is better, 0…100), per run:
-//! `score = 100·exp(−rms_error_m / SCORE_ERROR_SCALE_M) · (1/2 if oscillation) · (4/5 if not
-//! efficient)`, 0 for a failed run. A controller's score is the mean over all its runs (every
-//! scenario and seed weighs the same); its scenario scores are the means over seeds. Ties (equal
-//! scores to 1e-9) share a rank, listed by name. Compute times are measured apart and never enter
-//! the score, so results other than `compute_ns_per_update` are identical on any thread count.
+//!
+//! ```text
+//! score = 100 · exp(−rms_error_m / SCORE_ERROR_SCALE_M)   tracking
+//!             · (1/2 if oscillation)                      the limit cycle of Tables 5.2/5.3
+//!             · (4/5 if not efficient)                    no port held at charge pressure
+//!             · S(command_chatter_per_s / command_chatter_allowance_per_s)   actuator wear
+//! S(x) = 1 for x ≤ 1,   S(x) = x / (x² − x + 1) for x > 1
+//! ```
+//!
+//! and 0 for a failed run. The smoothness factor S ([`smoothness_factor`]) is 1 for any command
+//! whose travel above the pump's bandwidth stays within the allowance: that of a full-scale sine
+//! at the pump's corner frequency plus what the reference itself demands of the pump
+//! ([`crate::metrics`], "Command chatter"). It leaves the allowance with zero slope (no cliff),
+//! is 1/2 at x = (3 + √5)/2 ≈ 2.6 and falls as 1/x beyond: a command that travels k times the
+//! allowance, and so wears the solenoids, the spool and the swash plate k times as fast as a
+//! command the pump follows, keeps about 1/k of its score. Every controller is judged alike, by
+//! its recorded command against the true pump of its episode.
+//!
+//! A controller's score is the mean over all its runs (every scenario and seed weighs the same);
+//! its scenario scores are the means over seeds. Ties (equal scores to 1e-9) share a rank,
+//! listed by name. Compute times are measured apart and never enter the score, so results other
+//! than `compute_ns_per_update` are identical on any thread count.
 
 use crate::metrics::{Metrics, compute};
 use crate::runner::run_episode;
 use crate::suite::{Suite, SuiteInfo};
+use crate::trace::Trace;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use valveless_controllers::{controller_names, make};
+use valveless_env::scenario::Scenario;
 
 /// Tracking error scale of the score [m]: an RMS error of 20 mm scores 100/e ≈ 37.
 pub const SCORE_ERROR_SCALE_M: f64 = 0.02;
@@ -58,6 +77,12 @@ pub struct LeaderboardRow {
     pub score: f64,
     /// Mean RMS tracking error over its runs that did not fail [m].
     pub mean_rms_error_m: f64,
+    /// Mean command chatter over its runs that did not fail [1/s] ([`Metrics`]).
+    #[serde(default)]
+    pub mean_command_chatter_per_s: f64,
+    /// Runs whose command chatter exceeds the pump's allowance (smoothness factor below 1).
+    #[serde(default)]
+    pub chattering_runs: usize,
     /// Runs that failed.
     pub failed_runs: usize,
     /// Runs with pressure oscillation.
@@ -91,6 +116,76 @@ pub struct Results {
     pub wall_time_s: f64,
 }
 
+/// Most seeds one benchmark runs per (controller, scenario) (a guard against a typo such as
+/// `--seeds 1..10000000`).
+pub const MAX_SEEDS: usize = 100_000;
+
+/// The seeds of `--seeds`: a count `n` (seeds 1…n), an inclusive range `a..b` (also written
+/// `a..=b`: a, a + 1, …, b) or a comma-separated list of seeds and ranges (`1,7,9`, `1..3,9`).
+/// An error names the offending part and the rule it breaks (a count of 0, an empty bound, a
+/// reversed range, something that is not a whole number, a seed given twice, more than
+/// [`MAX_SEEDS`]); the command line adds the flag and the whole value.
+pub fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
+    let text = text.trim();
+    let number = |s: &str| -> Result<u64, String> {
+        let s = s.trim();
+        if s.is_empty() {
+            return Err("a seed or range bound is missing".into());
+        }
+        s.parse::<u64>()
+            .map_err(|_| format!("`{s}` is not a seed (a whole number 0…{})", u64::MAX))
+    };
+    let too_many = || format!("more than {MAX_SEEDS} seeds");
+    if !text.contains([',', '.']) {
+        let count = number(text)?;
+        if count == 0 {
+            return Err("a count must be at least 1 (a range such as 0..4 starts at 0)".into());
+        }
+        if count > MAX_SEEDS as u64 {
+            return Err(too_many());
+        }
+        return Ok((1..=count).collect());
+    }
+    let mut seeds: Vec<u64> = Vec::new();
+    for item in text.split(',') {
+        let (from, to) = match item.split_once("..") {
+            Some((from, to)) => {
+                let (from, to) = (number(from)?, number(to.trim_start().strip_prefix('=').unwrap_or(to))?);
+                if to < from {
+                    return Err(format!(
+                        "the range {from}..{to} is reversed (ranges are inclusive and go up: {to}..{from})"
+                    ));
+                }
+                (from, to)
+            }
+            None => {
+                let seed = number(item)?;
+                (seed, seed)
+            }
+        };
+        if to - from >= (MAX_SEEDS - seeds.len()) as u64 {
+            return Err(too_many());
+        }
+        seeds.extend(from..=to);
+    }
+    let mut sorted = seeds.clone();
+    sorted.sort_unstable();
+    if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+        return Err(format!("seed {} is given twice", w[0]));
+    }
+    Ok(seeds)
+}
+
+/// The seeds in words for report headers: `1…5` when they are consecutive, else the list.
+pub fn describe_seeds(seeds: &[u64]) -> String {
+    match (seeds.first(), seeds.last()) {
+        (Some(first), Some(last)) if seeds.len() > 2 && seeds.windows(2).all(|w| w[1] == w[0] + 1) => {
+            format!("{first}…{last}")
+        }
+        _ => seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", "),
+    }
+}
+
 /// Expands `all` and checks every controller name up front.
 pub fn resolve_controllers(list: &str) -> Result<Vec<String>, String> {
     let mut out = Vec::new();
@@ -108,6 +203,36 @@ pub fn resolve_controllers(list: &str) -> Result<Vec<String>, String> {
         return Err("no controllers given (e.g. --controllers all or p,p+vl)".into());
     }
     Ok(out)
+}
+
+/// For each learned policy among `controllers` (`policy:<dir>`, alone or composed) whose
+/// manifest lists episode seeds it trained or was selected on (`training.training_seed_roots`,
+/// `training.evaluation_seeds`) among `seeds`, a warning naming them: a fair comparison ranks a
+/// policy on seeds disjoint from its training.
+pub fn seed_overlap_warnings(controllers: &[String], seeds: &[u64]) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for spec in controllers {
+        for part in spec.split('+').filter_map(|p| p.trim().strip_prefix("policy:")) {
+            let Ok(policy) = valveless_controllers::policy::Policy::load(part) else {
+                continue;
+            };
+            let training = &policy.manifest().training;
+            let used: Vec<u64> = ["training_seed_roots", "evaluation_seeds"]
+                .iter()
+                .filter_map(|key| training.get(*key).and_then(|v| v.as_array()))
+                .flatten()
+                .filter_map(|v| v.as_u64())
+                .filter(|s| seeds.contains(s))
+                .collect();
+            if !used.is_empty() {
+                warnings.push(format!(
+                    "warning: `policy:{part}` trained or was selected on seeds {used:?} that this run ranks it on; \
+                     rank it on other seeds (e.g. --seeds 101..105)"
+                ));
+            }
+        }
+    }
+    warnings
 }
 
 /// Controllers that only act as inner loops (valves or a pump correction), ranked composed.
@@ -173,42 +298,49 @@ pub fn run_suite(
 /// One run, never panicking on a controller's or scenario's failure.
 pub fn run_one(suite: &Suite, controller: &str, scenario_index: usize, seed: u64) -> RunResult {
     let s = &suite.scenarios[scenario_index];
+    run_scenario(&s.name, &s.scenario, controller, seed).0
+}
+
+/// The run of `controller` on `scenario` (named `name` in the result) for episode `seed`, and
+/// its trace (none if the episode or the controller could not be built); failures are recorded
+/// in the result, never panics.
+pub fn run_scenario(name: &str, scenario: &Scenario, controller: &str, seed: u64) -> (RunResult, Option<Trace>) {
     let mut result = RunResult {
         controller: controller.into(),
-        scenario: s.name.clone(),
+        scenario: name.into(),
         seed,
         metrics: Metrics::default(),
         failed: true,
         failure: None,
         score: 0.0,
     };
-    let episode = match s.scenario.sample(seed) {
+    let episode = match scenario.sample(seed) {
         Ok(e) => e,
         Err(e) => {
             result.failure = Some(format!("scenario: {e}"));
-            return result;
+            return (result, None);
         }
     };
-    let max_current_ma = episode.params.pump.max_current_ma;
+    let params = episode.params;
     let mut c = match make(controller, &episode.nominal, &serde_json::Value::Null) {
         Ok(c) => c,
         Err(e) => {
             result.failure = Some(e.to_string());
-            return result;
+            return (result, None);
         }
     };
     let run = run_episode(episode, c.as_mut());
     let energy = *run.env.plant().energy();
     let events = *run.env.plant().event_counts();
-    result.metrics = compute(&run.trace, &energy, &events, max_current_ma);
+    result.metrics = compute(&run.trace, &energy, &events, &params);
     result.failure = run.failure.or_else(|| failure_of(&run.trace, &result.metrics));
     result.failed = result.failure.is_some();
     result.score = if result.failed { 0.0 } else { score(&result.metrics) };
-    result
+    (result, Some(run.trace))
 }
 
 /// Why a completed run counts as failed, if it does (see the module docs).
-pub fn failure_of(trace: &crate::trace::Trace, m: &Metrics) -> Option<String> {
+pub fn failure_of(trace: &Trace, m: &Metrics) -> Option<String> {
     if let Some(row) = trace
         .rows
         .iter()
@@ -244,7 +376,20 @@ pub fn score(m: &Metrics) -> f64 {
     if !m.efficient {
         s *= 0.8;
     }
-    s
+    s * smoothness_factor(m.command_chatter_per_s, m.command_chatter_allowance_per_s)
+}
+
+/// The score's smoothness factor S(x), x = `chatter_per_s / allowance_per_s` (module docs):
+/// 1 up to the allowance, then x/(x² − x + 1), continuous with its slope, falling as 1/x.
+pub fn smoothness_factor(chatter_per_s: f64, allowance_per_s: f64) -> f64 {
+    let x = chatter_per_s / allowance_per_s;
+    if x.is_nan() || x <= 1.0 {
+        1.0
+    } else if x.is_finite() {
+        x / (x * x - x + 1.0)
+    } else {
+        0.0
+    }
 }
 
 /// Ranks the controllers of `runs` (any order; `suite` orders the scenario columns).
@@ -272,6 +417,16 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
                 controller: c.into(),
                 score: mean(&mut mine.iter().map(|r| r.score), mine.len()),
                 mean_rms_error_m: mean(&mut ok.iter().map(|r| r.metrics.rms_error_m), ok.len()),
+                mean_command_chatter_per_s: mean(&mut ok.iter().map(|r| r.metrics.command_chatter_per_s), ok.len()),
+                chattering_runs: mine
+                    .iter()
+                    .filter(|r| {
+                        smoothness_factor(
+                            r.metrics.command_chatter_per_s,
+                            r.metrics.command_chatter_allowance_per_s,
+                        ) < 1.0
+                    })
+                    .count(),
                 failed_runs: mine.len() - ok.len(),
                 oscillating_runs: mine.iter().filter(|r| r.metrics.oscillation).count(),
                 runs: mine.len(),
@@ -304,17 +459,19 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
 /// The leaderboard as a Markdown table (also readable in a terminal).
 pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
     let mut out = String::from(
-        "| rank | controller | score | mean RMS error [mm] | failed | oscillating | runs | compute [ns/update] |\n|---:|---|---:|---:|---:|---:|---:|---:|\n",
+        "| rank | controller | score | mean RMS error [mm] | chatter [1/s] | failed | oscillating | chattering | runs | compute [ns/update] |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         out += &format!(
-            "| {} | `{}` | {:.1} | {:.2} | {} | {} | {} | {:.0} |\n",
+            "| {} | `{}` | {:.1} | {:.2} | {:.2} | {} | {} | {} | {} | {:.0} |\n",
             r.rank,
             r.controller,
             r.score,
             r.mean_rms_error_m * 1e3,
+            r.mean_command_chatter_per_s,
             r.failed_runs,
             r.oscillating_runs,
+            r.chattering_runs,
             r.runs,
             r.compute_ns_per_update
         );
@@ -353,14 +510,14 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
     let mut out = String::from(
         "controller,scenario,seed,failed,score,rms_error_m,max_error_m,steady_state_error_m,overshoot_m,settling_time_s,\
 pressure_oscillation_index_pa,oscillation,efficient,shuttle_switching_per_s,pump_energy_j,regenerated_energy_j,\
-valve_loss_energy_j,charge_energy_j,effort_rms_ma,effort_total_variation_ma,saturation_fraction,safety_events,\
-compute_ns_per_update,failure\n",
+valve_loss_energy_j,charge_energy_j,effort_rms_ma,effort_total_variation_ma,saturation_fraction,command_chatter_per_s,\
+reference_chatter_per_s,command_chatter_allowance_per_s,safety_events,compute_ns_per_update,failure\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v}"));
     for r in runs {
         let m = &r.metrics;
         out += &format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
             r.controller,
             r.scenario,
             r.seed,
@@ -382,6 +539,9 @@ compute_ns_per_update,failure\n",
             m.effort_rms_ma,
             m.effort_total_variation_ma,
             m.saturation_fraction,
+            m.command_chatter_per_s,
+            m.reference_chatter_per_s,
+            m.command_chatter_allowance_per_s,
             m.safety_events,
             m.compute_ns_per_update,
             r.failure.as_deref().unwrap_or("").replace('"', "'")
@@ -445,5 +605,72 @@ mod tests {
             ..calm.clone()
         };
         assert!((score(&shaky) - score(&calm) * 0.4).abs() < 1e-9);
+        let chattering = Metrics {
+            command_chatter_per_s: 2.0,
+            command_chatter_allowance_per_s: 1.0,
+            ..calm.clone()
+        };
+        assert!(
+            (score(&chattering) - score(&calm) * 2.0 / 3.0).abs() < 1e-9,
+            "S(2) = 2/3"
+        );
+    }
+
+    #[test]
+    fn smoothness_factor_is_one_up_to_the_allowance_then_falls_smoothly_and_monotonically() {
+        let allowance = 0.75;
+        let s = |x: f64| smoothness_factor(x * allowance, allowance);
+        for x in [0.0, 0.5, 1.0] {
+            assert_eq!(s(x), 1.0, "x = {x}");
+        }
+        // No cliff: continuous with zero slope at the allowance.
+        assert!(1.0 - s(1.01) < 1e-4, "{}", s(1.01));
+        let golden = (3.0 + 5f64.sqrt()) / 2.0;
+        assert!((s(golden) - 0.5).abs() < 1e-12);
+        let grid: Vec<f64> = (0..=400).map(|k| s(1.0 + k as f64 * 0.1)).collect();
+        assert!(
+            grid.windows(2).all(|w| w[1] < w[0]),
+            "strictly decreasing above the allowance"
+        );
+        // Beyond it about 1/x: chatter k times the allowance keeps about 1/k of the score.
+        assert!((s(10.0) * 10.0 - 1.0).abs() < 0.15, "{}", s(10.0));
+        assert_eq!(smoothness_factor(1.0, 0.0), 0.0, "no allowance: any chatter scores 0");
+        assert_eq!(smoothness_factor(0.0, 0.0), 1.0, "no chatter, no penalty");
+    }
+
+    #[test]
+    fn seeds_are_a_count_an_inclusive_range_or_a_list() {
+        assert_eq!(parse_seeds("5").unwrap(), [1, 2, 3, 4, 5], "a count, as before");
+        assert_eq!(parse_seeds("101..105").unwrap(), [101, 102, 103, 104, 105]);
+        assert_eq!(parse_seeds("101..=105").unwrap(), [101, 102, 103, 104, 105]);
+        assert_eq!(parse_seeds("7..7").unwrap(), [7], "one seed");
+        assert_eq!(parse_seeds("1,7,9").unwrap(), [1, 7, 9]);
+        assert_eq!(parse_seeds(" 9, 1 ,3..4 ").unwrap(), [9, 1, 3, 4], "in the order given");
+        assert_eq!(parse_seeds("0..2").unwrap(), [0, 1, 2], "seed 0 is a seed");
+        assert_eq!(describe_seeds(&parse_seeds("101..105").unwrap()), "101…105");
+        assert_eq!(describe_seeds(&[1, 7, 9]), "1, 7, 9");
+    }
+
+    #[test]
+    fn bad_seeds_are_refused_naming_the_offending_part_and_the_rule() {
+        for (text, needle) in [
+            ("0", "at least 1"),
+            ("", "missing"),
+            ("5..", "missing"),
+            ("..5", "missing"),
+            ("1,,3", "missing"),
+            ("105..101", "reversed"),
+            ("abc", "`abc` is not a seed"),
+            ("-3", "`-3` is not a seed"),
+            ("2.5", "`2.5` is not a seed"),
+            ("1..x", "`x` is not a seed"),
+            ("1,2,1", "seed 1 is given twice"),
+            ("1..3,2", "seed 2 is given twice"),
+            ("1000000", "more than"),
+            ("0..18446744073709551615", "more than"),
+        ] {
+            let e = parse_seeds(text).unwrap_err();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
     }
 }

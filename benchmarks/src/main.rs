@@ -4,7 +4,8 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use valveless_bench::bench::{
-    Results, leaderboard_markdown, rank_with, resolve_controllers, run_one, run_suite, runs_csv, scenario_markdown,
+    Results, describe_seeds, leaderboard_markdown, parse_seeds, rank_with, resolve_controllers, run_one, run_suite,
+    runs_csv, scenario_markdown, seed_overlap_warnings,
 };
 use valveless_bench::plot::write_episode_svgs;
 use valveless_bench::reproduce::{REPRODUCTIONS, format_table, reproduce, to_json};
@@ -45,9 +46,10 @@ enum Command {
         /// Controllers, comma-separated (e.g. `p,p+vl`); `all` = every registered classical one.
         #[arg(long, default_value = "all")]
         controllers: String,
-        /// Number of seeds (1…n) per (controller, scenario).
-        #[arg(long, default_value_t = 5)]
-        seeds: u64,
+        /// Seeds per (controller, scenario): a count `5` (seeds 1…5), an inclusive range `101..105`
+        /// (101, 102, 103, 104 and 105; also `101..=105`), or a list `1,7,9` (items may be ranges).
+        #[arg(long, default_value = "5", value_parser = seed_list)]
+        seeds: SeedList,
         /// Write the results (schema valveless.results/1) to this JSON file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -57,7 +59,8 @@ enum Command {
         /// Write the leaderboard and the per-scenario scores as Markdown to this file.
         #[arg(long)]
         markdown: Option<PathBuf>,
-        /// Write SVG plots of each controller's seed-1 episode per scenario into this directory.
+        /// Write SVG plots of each controller's episode at the first seed per scenario into this
+        /// directory.
         #[arg(long)]
         plot: Option<PathBuf>,
         /// Worker threads (0 = one per core). Results do not depend on it.
@@ -94,6 +97,15 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+}
+
+/// The seeds of `bench --seeds` ([`parse_seeds`]), never empty.
+#[derive(Clone, Debug)]
+struct SeedList(Vec<u64>);
+
+/// clap's parser for `--seeds`; clap's message names the flag and the value.
+fn seed_list(text: &str) -> Result<SeedList, String> {
+    parse_seeds(text).map(SeedList)
 }
 
 fn main() -> ExitCode {
@@ -148,10 +160,10 @@ fn run(cli: Cli) -> Result<(), String> {
         } => {
             let suite = Suite::load(&suite).map_err(|e| e.to_string())?;
             let controllers = resolve_controllers(&controllers)?;
-            if seeds == 0 {
-                return Err("--seeds must be at least 1".into());
+            let SeedList(seeds) = seeds;
+            for warning in seed_overlap_warnings(&controllers, &seeds) {
+                eprintln!("{warning}");
             }
-            let seeds: Vec<u64> = (1..=seeds).collect();
             let pool = rayon_pool(threads)?;
             let total = controllers.len() * suite.scenarios.len() * seeds.len();
             let bar = progress_bar(total as u64, quiet);
@@ -187,10 +199,10 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             if let Some(path) = markdown {
                 let text = format!(
-                    "## Leaderboard: suite `{}` v{}, seeds 1…{}\n\n{}\n### Score per scenario\n\n{}",
+                    "## Leaderboard: suite `{}` v{}, seeds {}\n\n{}\n### Score per scenario\n\n{}",
                     suite.name,
                     suite.version,
-                    seeds.len(),
+                    describe_seeds(&seeds),
                     leaderboard_markdown(&results.leaderboard),
                     scenario_markdown(&results.leaderboard)
                 );
@@ -203,7 +215,7 @@ fn run(cli: Cli) -> Result<(), String> {
                             &suite,
                             controller,
                             i,
-                            1,
+                            seeds[0],
                             Some(&dir),
                             &format!("{}-{}", s.name, controller),
                         )?;

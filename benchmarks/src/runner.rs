@@ -17,8 +17,8 @@ pub struct Run {
 
 /// Runs `controller` on `episode` from reset to the episode's end and records every period.
 ///
-/// The controller is reset first; it sees the measurement and the reference at the start of
-/// each period, and its command is held over the period. A command the environment rejects
+/// The controller is reset first; it sees the measurement, the reference and the reference
+/// preview it asks for at the start of each period, and its command is held over the period. A command the environment rejects
 /// ends the episode with [`Run::failure`] set.
 pub fn run_episode(episode: Episode, controller: &mut dyn Controller) -> Run {
     run_env(Env::new(episode), controller)
@@ -38,7 +38,8 @@ pub fn run_env(mut env: Env, controller: &mut dyn Controller) -> Run {
     let mut observation = *env.observation();
     loop {
         let started = std::time::Instant::now();
-        let command = controller.update(&observation.measurement, &observation.reference, dt);
+        let preview = env.reference_preview(controller.preview_periods());
+        let command = controller.update_with_preview(&observation.measurement, &observation.reference, preview, dt);
         trace
             .compute_ns
             .push(started.elapsed().as_nanos().min(u128::from(u32::MAX)) as u32);

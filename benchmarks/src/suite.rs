@@ -419,6 +419,7 @@ fn sweep_values(value: Option<&toml::Value>) -> Result<Vec<f64>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use valveless_env::scenario::Episode;
 
     #[test]
     fn builtin_suites_load_with_their_scenarios() {
@@ -432,11 +433,25 @@ mod tests {
             "motor-speed-step",
             "bulk-modulus-half",
             "critical-mass",
-            "hybrid-two-sine",
+            "sweep",
             "randomized",
         ] {
             assert!(names.iter().any(|n| n.starts_with(expected)), "{expected} in {names:?}");
         }
+        let sweep = thesis.scenario("sweep").unwrap();
+        assert!(sweep.thesis.contains("Figs. 7.5–7.6"), "{}", sweep.thesis);
+        assert_eq!(
+            sweep.scenario.reference,
+            valveless_env::reference::ReferenceSpec::Sweep {
+                center_m: 0.25,
+                amplitude_m: 0.01,
+                start_hz: 0.1,
+                end_hz: 2.5,
+                sweep_s: 250.0,
+            },
+            "§7.2: 0.1 Hz to 2.5 Hz in 250 seconds"
+        );
+        assert_eq!(sweep.scenario.duration_s, 250.0);
         assert!(
             thesis
                 .scenarios
@@ -452,6 +467,23 @@ mod tests {
                 .filter(|s| s.name.starts_with(&format!("{axis}-")))
                 .count();
             assert!(n >= 5, "{axis}: {n} points");
+        }
+    }
+
+    #[test]
+    fn no_two_thesis_scenarios_run_the_same_protocol() {
+        // `hybrid-two-sine` (Fig. 7.19) once repeated `two-sine-143kg` bit for bit: 0.5/(2π) Hz
+        // is 1/(4π) Hz. Equal episodes for one seed would rank the same protocol twice.
+        let suite = Suite::load("thesis-v1").unwrap();
+        let episodes: Vec<(&str, Episode)> = suite
+            .scenarios
+            .iter()
+            .map(|s| (s.name.as_str(), s.scenario.sample(1).unwrap()))
+            .collect();
+        for (i, (a, ea)) in episodes.iter().enumerate() {
+            for (b, eb) in &episodes[i + 1..] {
+                assert_ne!(ea, eb, "`{a}` and `{b}` draw the same episode");
+            }
         }
     }
 

@@ -69,6 +69,9 @@ fn bench_writes_schema_versioned_results_with_the_issue_metrics() {
         "regenerated_energy_j",
         "valve_loss_energy_j",
         "effort_rms_ma",
+        "command_chatter_per_s",
+        "reference_chatter_per_s",
+        "command_chatter_allowance_per_s",
         "safety_events",
         "compute_ns_per_update",
     ] {
@@ -91,6 +94,69 @@ fn bench_writes_schema_versioned_results_with_the_issue_metrics() {
     assert!(!refused.status.success());
     let err = String::from_utf8_lossy(&refused.stderr);
     assert!(err.contains("older.json") && err.contains("v0.9.0"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn seeds_are_a_count_a_range_or_a_list_and_bad_ones_are_refused_naming_the_flag() {
+    let dir = std::env::temp_dir().join(format!("valveless-seeds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let suite = dir.join("one.toml");
+    std::fs::write(
+        &suite,
+        "schema = \"valveless.suite/1\"\nname = \"one\"\nversion = \"0\"\ndescription = \"d\"\n\
+         [[scenarios]]\nname = \"er\"\nscenario = \"extend-retract\"\n",
+    )
+    .unwrap();
+    let json = dir.join("r.json");
+    let seeds_of = |flag: &str| {
+        let out = valveless(&[
+            "bench",
+            "--quiet",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--controllers",
+            "p",
+            "--seeds",
+            flag,
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{flag}: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let ran: Vec<u64> = v["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["seed"].as_u64().unwrap())
+            .collect();
+        assert_eq!(
+            v["seeds"],
+            serde_json::json!(ran),
+            "{flag}: the results record the seeds that ran"
+        );
+        ran
+    };
+    assert_eq!(seeds_of("3"), [1, 2, 3]);
+    assert_eq!(seeds_of("101..105"), [101, 102, 103, 104, 105], "inclusive");
+    assert_eq!(seeds_of("1,7,9"), [1, 7, 9]);
+    for (bad, rule) in [
+        ("105..101", "reversed"),
+        ("seven", "not a seed"),
+        ("0", "at least 1"),
+        ("3..", "missing"),
+    ] {
+        let out = valveless(&["bench", "--quiet", "--controllers", "p", "--seeds", bad]);
+        assert!(!out.status.success(), "{bad}");
+        assert_ne!(out.status.code(), Some(101), "{bad}: a panic");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--seeds") && err.contains(bad) && err.contains(rule),
+            "{bad}: {err}"
+        );
+    }
+    let help = valveless(&["bench", "--help"]);
+    assert!(String::from_utf8_lossy(&help.stdout).contains("inclusive"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -132,13 +198,13 @@ fn a_diverging_controller_is_recorded_as_failed_and_the_run_goes_on() {
     let index = suite.scenarios.iter().position(|s| s.name == "step").unwrap();
     let episode = suite.scenarios[index].scenario.sample(1).unwrap();
     let mut c = valveless_controllers::make("p", &episode.nominal, &serde_json::json!({"gain_per_m": -3.0})).unwrap();
-    let max_current_ma = episode.params.pump.max_current_ma;
+    let params = episode.params;
     let run = valveless_bench::runner::run_episode(episode, c.as_mut());
     let metrics = valveless_bench::metrics::compute(
         &run.trace,
         run.env.plant().energy(),
         run.env.plant().event_counts(),
-        max_current_ma,
+        &params,
     );
     let failure = valveless_bench::bench::failure_of(&run.trace, &metrics).expect("recorded as failed");
     assert!(
@@ -181,4 +247,57 @@ fn overrides_on_a_scenario_whose_overrides_are_not_a_table_are_an_error_not_a_pa
         "{err}"
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn docs_metrics_md_names_every_metric_and_the_score_constants() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/metrics.md");
+    let doc = std::fs::read_to_string(path).unwrap();
+    let metrics = serde_json::to_value(valveless_bench::metrics::Metrics::default()).unwrap();
+    for key in metrics.as_object().unwrap().keys() {
+        assert!(
+            doc.contains(&format!("`{key}`")),
+            "docs/metrics.md does not name `{key}`"
+        );
+    }
+    let c0_times_tau = valveless_bench::metrics::pump_chatter_allowance_per_s(1.0);
+    for constant in [
+        format!("exp(−rms_error_m / {} m)", valveless_bench::bench::SCORE_ERROR_SCALE_M),
+        format!("{c0_times_tau:.4} / τ_p"),
+        format!("{} m", valveless_bench::bench::DIVERGENCE_M),
+    ] {
+        assert!(doc.contains(&constant), "docs/metrics.md does not state {constant}");
+    }
+}
+
+#[test]
+fn a_policy_ranked_on_its_training_or_selection_seeds_gets_a_warning_and_runs() {
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/../controllers/tests/fixtures/policy-tiny");
+    let dir = std::env::temp_dir().join(format!("valveless-overlap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(format!("{fixture}/policy.safetensors"), dir.join("policy.safetensors")).unwrap();
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{fixture}/manifest.json")).unwrap()).unwrap();
+    manifest["training"] = serde_json::json!({"training_seed_roots": [1000000], "evaluation_seeds": [3, 4]});
+    std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
+    let spec = format!("policy:{}", dir.display());
+    let warnings = valveless_bench::bench::seed_overlap_warnings(&[spec.clone(), "p".into()], &[1, 2, 3]);
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].contains("[3]") && warnings[0].contains(&spec),
+        "{}",
+        warnings[0]
+    );
+    assert!(valveless_bench::bench::seed_overlap_warnings(std::slice::from_ref(&spec), &[101, 102]).is_empty());
+    // The benchmark runs a policy like any controller.
+    let suite = Suite::load("thesis-v1").unwrap();
+    let results = run_suite(&suite, &[format!("{spec}+vl")], &[101], &|_, _| ());
+    assert_eq!(results.runs.len(), suite.scenarios.len());
+    assert!(
+        results
+            .runs
+            .iter()
+            .all(|r| r.failure.as_deref().is_none_or(|f| !f.contains("policy export")))
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -3,10 +3,11 @@
 //! non-converging third-order identification of Figs. 7.25–7.26, with its reason (friction on
 //! direction reversal; the plant's Stribeck friction plays the tilting cart of Fig. 7.24).
 //!
-//! Every test runs the suite scenario `thesis-v1/hybrid-two-sine` (testbed preset, 142.8 kg
+//! Every test runs the suite scenario `thesis-v1/two-sine-143kg` (testbed preset, 142.8 kg
 //! added, 50 Hz, sensor noise on, two-sine reference 0.5/(2π) Hz then 1.5/(2π) Hz with the
-//! discontinuous switch at 30 s) and prints the numbers it asserts on. "Spread" is the standard
-//! deviation of an estimate over the last 20 s divided by the magnitude of its mean there.
+//! discontinuous switch at 30 s: Fig. 7.19's frequencies are the 1/(4π) and 3/(4π) Hz of
+//! Fig. 7.9) and prints the numbers it asserts on. "Spread" is the standard deviation of an
+//! estimate over the last 20 s divided by the magnitude of its mean there.
 //!
 //! Measured with seed 1 (the scenario randomizes only the sensor noise; seeds 2 and 3 give the
 //! same figures to two digits, except the third-order loop's RMS error, 37 and 39 mm):
@@ -26,10 +27,10 @@ use valveless_controllers::{Diagnostic, make};
 use valveless_env::env::Env;
 use valveless_env::scenario::Episode;
 
-/// The Fig. 7.19 episode: suite thesis-v1, scenario `hybrid-two-sine`.
+/// The Fig. 7.19 episode: suite thesis-v1, scenario `two-sine-143kg`.
 fn episode(seed: u64) -> Episode {
     let suite = Suite::load("thesis-v1").unwrap();
-    let scenario = &suite.scenario("hybrid-two-sine").unwrap().scenario;
+    let scenario = &suite.scenario("two-sine-143kg").unwrap().scenario;
     let episode = scenario.sample(seed).unwrap();
     assert_eq!(episode.params.load.added_mass_kg, 142.8);
     assert_eq!(episode.control_rate_hz, 50.0);

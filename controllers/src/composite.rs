@@ -28,9 +28,23 @@ impl Controller for Composite {
     }
 
     fn update(&mut self, measurement: &Measurement, reference: &Reference, dt_s: f64) -> Command {
+        self.update_with_preview(measurement, reference, &[], dt_s)
+    }
+
+    fn preview_periods(&self) -> usize {
+        self.parts.iter().map(|p| p.preview_periods()).max().unwrap_or(0)
+    }
+
+    fn update_with_preview(
+        &mut self,
+        measurement: &Measurement,
+        reference: &Reference,
+        preview: &[Reference],
+        dt_s: f64,
+    ) -> Command {
         let mut sum = Command::default();
         for part in &mut self.parts {
-            let u = part.update(measurement, reference, dt_s);
+            let u = part.update_with_preview(measurement, reference, preview, dt_s);
             sum.pump_current_ma += u.pump_current_ma;
             sum.valve_a += u.valve_a;
             sum.valve_b += u.valve_b;

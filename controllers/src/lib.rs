@@ -14,6 +14,7 @@
 //! | `hybrid` | §7.4 hybrid adaptive control: continuous law with error dynamics (s + 3)², sampled RLS on filtered regressors (7.18–7.21), model 7.30 (or 7.31) | [`hybrid`] |
 //! | `vl` | §4.4 inner loop on the flow-control valves, u = u_p + u_s + u_t | [`virtual_leakage`] |
 //! | `vl-pump` | §4.5 virtual leakage through the pump command, Eq. 4.21 | [`virtual_leakage_pump`] |
+//! | `policy:<dir>` | DESIGN §5: a learned policy exported from training (MLP on nalgebra, golden vectors checked at load) | [`policy`] |
 //! | (estimator) | §6.4–6.5 RLS: standard and square-root (Eqs. 6.19–6.21) forms, dead zone, relative dead zone, projection | [`rls`] |
 //!
 //! Controllers compose with `+`: `p+vl` drives the pump by `p` and the valves by `vl`
@@ -37,6 +38,7 @@ pub mod dead_zone;
 pub mod filters;
 pub mod hybrid;
 pub mod pd;
+pub mod policy;
 pub mod proportional;
 pub mod registry;
 pub mod rls;
@@ -62,6 +64,24 @@ pub trait Controller: Send {
     /// Computes the command for the period starting now from the latest measurement and the
     /// reference at this instant; `dt_s` is the control period.
     fn update(&mut self, measurement: &Measurement, reference: &Reference, dt_s: f64) -> Command;
+    /// Future reference samples (one per control period) this controller wants to see; 0 for a
+    /// feedback controller. A learned policy observes a preview of the reference.
+    fn preview_periods(&self) -> usize {
+        0
+    }
+    /// [`Controller::update`] with `preview[j]` the reference `j + 1` periods ahead (up to
+    /// [`Controller::preview_periods`] samples; fewer near the end of a trajectory). Every loop
+    /// that drives controllers (benchmark, Python, deployed) calls this one.
+    fn update_with_preview(
+        &mut self,
+        measurement: &Measurement,
+        reference: &Reference,
+        preview: &[Reference],
+        dt_s: f64,
+    ) -> Command {
+        let _ = preview;
+        self.update(measurement, reference, dt_s)
+    }
     /// The controller's configuration as JSON (its serde config struct).
     fn config(&self) -> serde_json::Value;
     /// Internal terms of the last update, for plots (appended to `out`).
@@ -86,5 +106,23 @@ pub enum ControllerError {
         controller: String,
         /// What is wrong.
         message: String,
+    },
+    /// A learned-policy export (`policy:<dir>`) that cannot be read or fails validation.
+    #[error("policy export `{}`: {message}", path.display())]
+    InvalidPolicy {
+        /// The file at fault (or the directory).
+        path: std::path::PathBuf,
+        /// What is wrong, naming the field or tensor.
+        message: String,
+    },
+    /// An observation of the wrong length given to [`policy::Policy::act`].
+    #[error("policy `{policy}`: the observation has {got} entries, its layout {expected}")]
+    ObservationSize {
+        /// The policy's export directory.
+        policy: String,
+        /// Entries of the policy's observation layout.
+        expected: usize,
+        /// Entries given.
+        got: usize,
     },
 }

@@ -3,9 +3,14 @@
 //! The configuration is a JSON object; for a composite it may hold one object per part under
 //! the part's name (`{"p": {"gain_per_m": 4}, "vl": {...}}`), and for a single controller its
 //! fields directly. Unknown fields are errors.
+//!
+//! `policy:<dir>` loads the learned policy exported in `<dir>` ([`crate::policy`]); it takes no
+//! configuration (its manifest is its configuration), and composes like any other part
+//! (`policy:runs/sac+vl`). A directory whose path holds a `+` cannot be named this way.
 
 use crate::composite::Composite;
 use crate::pd::{Pd, PdConfig};
+use crate::policy::PolicyController;
 use crate::proportional::{Proportional, ProportionalConfig};
 use crate::singular_perturbation::{SingularPerturbation, SingularPerturbationConfig};
 use crate::virtual_leakage::{VirtualLeakage, VirtualLeakageConfig};
@@ -13,7 +18,8 @@ use crate::virtual_leakage_pump::{VirtualLeakagePump, VirtualLeakagePumpConfig};
 use crate::{Controller, ControllerError, PlantParams};
 use serde::de::DeserializeOwned;
 
-/// Names of the controllers that [`make`] builds (composites join them with `+`).
+/// Names of the controllers that [`make`] builds (composites join them with `+`), besides
+/// `policy:<dir>`, which names an export directory.
 pub fn controller_names() -> &'static [&'static str] {
     &["p", "pd", "sp", "adaptive", "hybrid", "vl", "vl-pump"]
 }
@@ -55,6 +61,9 @@ fn make_one(
     prior: &PlantParams,
     config: &serde_json::Value,
 ) -> Result<Box<dyn Controller>, ControllerError> {
+    if let Some(dir) = name.strip_prefix(POLICY_PREFIX) {
+        return make_policy(name, dir, prior, config);
+    }
     Ok(match name {
         "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)),
         "pd" => Box::new(Pd::new(parse::<PdConfig>(name, config)?, prior)),
@@ -78,10 +87,35 @@ fn make_one(
         _ => {
             return Err(ControllerError::UnknownController {
                 name: name.into(),
-                known: controller_names().join(", "),
+                known: format!("{}, {POLICY_PREFIX}<dir>", controller_names().join(", ")),
             });
         }
     })
+}
+
+/// Prefix of a learned policy's name: `policy:<dir>`.
+const POLICY_PREFIX: &str = "policy:";
+
+fn make_policy(
+    name: &str,
+    dir: &str,
+    prior: &PlantParams,
+    config: &serde_json::Value,
+) -> Result<Box<dyn Controller>, ControllerError> {
+    let empty = config.is_null() || config.as_object().is_some_and(|map| map.is_empty());
+    if !empty {
+        return Err(ControllerError::InvalidConfig {
+            controller: name.into(),
+            message: format!("a policy takes no configuration (its manifest is its configuration), got {config}"),
+        });
+    }
+    if dir.is_empty() {
+        return Err(ControllerError::InvalidConfig {
+            controller: name.into(),
+            message: "no export directory after `policy:`".into(),
+        });
+    }
+    Ok(Box::new(PolicyController::load(dir, prior)?))
 }
 
 fn parse<T: DeserializeOwned>(name: &str, config: &serde_json::Value) -> Result<T, ControllerError> {

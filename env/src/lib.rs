@@ -12,6 +12,7 @@
 //! - [`reference`]: desired trajectories (Eq. 3.13 shaping);
 //! - [`scenario`]: scenario files and seeded randomization (§2.5);
 //! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting;
+//! - [`observation`]: the observation and action table of learning agents (DESIGN §5);
 //! - [`task`]: observation, action, reward and episode end for learning agents (DESIGN §4);
 //! - [`info`]: the true state, energy account, reward terms and safety events of a step;
 //! - [`vector`]: many tasks stepped in one call, in parallel (on its own worker threads).
@@ -30,6 +31,7 @@ pub mod env;
 pub mod error;
 mod exp;
 pub mod info;
+pub mod observation;
 pub mod params;
 pub mod plant;
 pub mod reference;

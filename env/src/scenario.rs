@@ -23,8 +23,8 @@
 //! [overrides.load]                         # optional: changes the preset, nominal and true
 //! added_mass = { value = 142.8, unit = "kg", source = "Fig. 7.9: 7 weights of 20.4 kg" }
 //!
-//! [reference]                              # a ReferenceSpec: kind = hold|steps|two-sine|sweep
-//! kind = "two-sine"
+//! [reference]                              # a ReferenceSpec: kind = hold|steps|two-sine|sweep|
+//! kind = "two-sine"                        #   random-segments
 //! center_m = 0.25
 //! amplitude_m = 0.1
 //! first_frequency_hz = 0.0795774715459477
@@ -45,6 +45,25 @@
 //! duration_s = 0.2
 //! force_n = 300.0
 //! ```
+//!
+//! For training, `kind = "random-segments"` draws a new reference per episode: a chain of holds,
+//! shaped steps, sines and sweeps, each starting where the last ended, within
+//! `position_range_m` (inside the stroke). Every key is a range `[min, max]` (finite,
+//! min ≤ max), all required; durations and natural frequencies are > 0, frequencies and
+//! amplitudes ≥ 0 (details: [`crate::reference`]):
+//!
+//! ```toml
+//! [reference]
+//! kind = "random-segments"
+//! position_range_m = [0.1, 0.4]
+//! segment_duration_s = [2.0, 8.0]
+//! step_natural_frequency_rad_per_s = [2.0, 8.0]    # Eq. 3.13 with ξ = 1
+//! sine_frequency_hz = [0.05, 0.4]                  # also a sweep's start frequency
+//! sine_amplitude_m = [0.02, 0.1]
+//! sweep_end_hz = [0.2, 1.0]
+//! ```
+//!
+//! The [`Episode`] holds the drawn chain ([`ReferenceSpec::Segments`]), never the distribution.
 //!
 //! A distribution is a number (fixed), `{ uniform = [low, high] }` or `{ choice = [a, b, …] }`.
 //! Keys of `[randomize]`: `added_mass_kg` or `moving_mass_kg` (total, at least the platform
@@ -67,6 +86,12 @@
 //! 3. one `u` per shaft speed step, in file order;
 //! 4. three `u` per force pulse, in file order: start, duration, force.
 //!
+//! A `random-segments` reference draws from a stream of its own, the same generator jumped ahead
+//! by ⌊2¹²⁸/φ⌋ = `0x9e37_79b9_7f4a_7c15_f39c_c060_5ced_c834` draws (`Pcg64Mcg::advance`), far
+//! beyond the draws above: it adds none to them, so every other scenario draws as before. Its
+//! order is that of [`crate::reference::RandomSegments::resolve`], starting at the drawn initial
+//! position, with each `u` taken as below.
+//!
 //! `u = (next_u64 >> 11)·2⁻⁵³` (53 random bits, as `rand`'s standard `f64`), and a distribution
 //! maps it by plain arithmetic so no library version can change a draw: uniform
 //! `low + u·(high − low)`, choice `values[⌊u·n⌋]`, a whole-number uniform
@@ -86,7 +111,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{self, check_keys, fmt_num, join, number, require, show, string, table, wrong_type};
 use crate::error::{EnvError, Result};
 use crate::params::PlantParams;
-use crate::reference::{ReferenceSpec, SetPoint, Shaping};
+use crate::reference::{RandomSegments, ReferenceSpec, SetPoint, Shaping};
 
 /// Built-in scenarios: (name, path in the repository, text).
 /// Highest control rate a scenario may ask for [Hz]: a period of at least one plant substep
@@ -312,7 +337,9 @@ pub struct Episode {
     pub duration_s: f64,
     /// Initial rod position [m].
     pub initial_position_m: f64,
-    /// Desired trajectory.
+    /// Desired trajectory: the scenario's, or drawn from it for `random-segments` (never a
+    /// [`ReferenceSpec::RandomSegments`]; deserializing one is an error).
+    #[serde(deserialize_with = "drawn_reference")]
     pub reference: ReferenceSpec,
     /// Shaft speed changes, in time order (before the first: `params.pump.shaft_speed_rpm`).
     pub shaft_speed_steps: Vec<SpeedStep>,
@@ -452,7 +479,21 @@ const TOP_KEYS: &[&str] = &[
     "force_pulses",
 ];
 
-const REFERENCE_KINDS: &[&str] = &["hold", "steps", "two-sine", "sweep"];
+const REFERENCE_KINDS: &[&str] = &["hold", "steps", "two-sine", "sweep", "random-segments"];
+
+/// The ranges of a `random-segments` reference, each `[min, max]`.
+const RANDOM_SEGMENTS_RANGES: [&str; 6] = [
+    "position_range_m",
+    "segment_duration_s",
+    "step_natural_frequency_rad_per_s",
+    "sine_frequency_hz",
+    "sine_amplitude_m",
+    "sweep_end_hz",
+];
+
+/// How far the stream of a `random-segments` reference is jumped ahead of the episode's draws:
+/// ⌊2¹²⁸/φ⌋ (module doc).
+const REFERENCE_STREAM_JUMP: u128 = 0x9e37_79b9_7f4a_7c15_f39c_c060_5ced_c834;
 
 impl Scenario {
     /// Names of the built-in scenarios.
@@ -625,7 +666,7 @@ impl Scenario {
     pub fn sample(&self, seed: u64) -> Result<Episode> {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let noise_seed = rng.next_u64();
-        let mut unit = || (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+        let mut unit = || unit_draw(&mut rng);
         let drawn_origin = format!("{} (drawn with seed {seed})", self.origin);
         let r = &self.randomize;
         let nominal = &self.nominal;
@@ -701,7 +742,7 @@ impl Scenario {
                 }
             })
             .collect();
-        Ok(Episode {
+        let mut episode = Episode {
             seed,
             params,
             nominal: self.nominal,
@@ -712,7 +753,34 @@ impl Scenario {
             shaft_speed_steps,
             force_pulses,
             noise_seed,
-        })
+        };
+        if let ReferenceSpec::RandomSegments(random) = &self.reference {
+            let mut stream = Pcg64Mcg::seed_from_u64(seed);
+            stream.advance(REFERENCE_STREAM_JUMP);
+            episode.reference = random.resolve(
+                initial_position_m,
+                episode.control_period_s(),
+                episode.period_count(),
+                &mut || unit_draw(&mut stream),
+            );
+        }
+        Ok(episode)
+    }
+}
+
+/// The next uniform number in [0, 1) of `rng`: `(next_u64 >> 11)·2⁻⁵³` (module doc).
+fn unit_draw(rng: &mut Pcg64Mcg) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Deserializes an [`Episode`]'s reference, refusing the undrawn `random-segments`.
+fn drawn_reference<'de, D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<ReferenceSpec, D::Error> {
+    match ReferenceSpec::deserialize(deserializer)? {
+        ReferenceSpec::RandomSegments(_) => Err(serde::de::Error::custom(
+            "an episode's reference is drawn: `random-segments` belongs in a scenario, its episodes hold \
+             `segments`",
+        )),
+        drawn => Ok(drawn),
     }
 }
 
@@ -1015,6 +1083,13 @@ fn reference(value: &toml::Value, origin: &str, nominal: &PlantParams) -> Result
             deserialize::<Shaping>(shaping, origin, "reference.shaping")?;
         }
     }
+    if kind == "random-segments" {
+        for key in RANDOM_SEGMENTS_RANGES {
+            if let Some(v) = t.get(key) {
+                range_pair(v, origin, &join("reference", key))?;
+            }
+        }
+    }
     let spec: ReferenceSpec = deserialize(value, origin, "reference")?;
     check_reference(&spec, origin, nominal.cylinder.stroke_m)?;
     Ok(spec)
@@ -1040,6 +1115,20 @@ fn deserialize<T: serde::de::DeserializeOwned>(value: &toml::Value, origin: &str
             _ => invalid(origin, path, show(value), &message),
         }
     })
+}
+
+/// Checks that `value` is a `[min, max]` pair of numbers (their order is checked with the rest
+/// of the reference).
+fn range_pair(value: &toml::Value, origin: &str, field: &str) -> Result<()> {
+    let items = value
+        .as_array()
+        .ok_or_else(|| wrong_type(value, "an array [min, max]", origin, field))?;
+    let [min, max] = &items[..] else {
+        return Err(invalid(origin, field, show(value), "expected [min, max], two numbers"));
+    };
+    number(min, origin, &format!("{field}[0]"))?;
+    number(max, origin, &format!("{field}[1]"))?;
+    Ok(())
 }
 
 /// Positions inside the stroke, times in order, positive rates.
@@ -1121,6 +1210,48 @@ fn check_reference(spec: &ReferenceSpec, origin: &str, stroke_m: f64) -> Result<
             at_least("reference.end_hz", *end_hz, 0.0, false)?;
             at_least("reference.sweep_s", *sweep_s, 0.0, true)
         }
+        ReferenceSpec::RandomSegments(RandomSegments {
+            position_range_m,
+            segment_duration_s,
+            step_natural_frequency_rad_per_s,
+            sine_frequency_hz,
+            sine_amplitude_m,
+            sweep_end_hz,
+        }) => {
+            let pairs = [
+                ("position_range_m", position_range_m),
+                ("segment_duration_s", segment_duration_s),
+                ("step_natural_frequency_rad_per_s", step_natural_frequency_rad_per_s),
+                ("sine_frequency_hz", sine_frequency_hz),
+                ("sine_amplitude_m", sine_amplitude_m),
+                ("sweep_end_hz", sweep_end_hz),
+            ];
+            for (key, [min, max]) in pairs {
+                if min > max {
+                    let shown = format!("[{}, {}]", fmt_num(*min), fmt_num(*max));
+                    return Err(invalid(origin, &join("reference", key), shown, "min > max"));
+                }
+            }
+            inside("reference.position_range_m[0]", position_range_m[0])?;
+            inside("reference.position_range_m[1]", position_range_m[1])?;
+            at_least("reference.segment_duration_s[0]", segment_duration_s[0], 0.0, true)?;
+            at_least(
+                "reference.step_natural_frequency_rad_per_s[0]",
+                step_natural_frequency_rad_per_s[0],
+                0.0,
+                true,
+            )?;
+            at_least("reference.sine_frequency_hz[0]", sine_frequency_hz[0], 0.0, false)?;
+            at_least("reference.sine_amplitude_m[0]", sine_amplitude_m[0], 0.0, false)?;
+            at_least("reference.sweep_end_hz[0]", sweep_end_hz[0], 0.0, false)
+        }
+        // Drawn from `random-segments`; not a kind a file may give (REFERENCE_KINDS).
+        ReferenceSpec::Segments { .. } => Err(invalid(
+            origin,
+            "reference.kind",
+            "\"segments\"".to_owned(),
+            "is the drawn form of random-segments, not read from scenario files",
+        )),
     }
 }
 

@@ -3,77 +3,64 @@
 //! (`Env`), the reference (in the episode), a reward function ([`RewardWeights`]) and a
 //! constraint monitor (the plant's safety events) — and wired by [`Task::step`].
 //!
-//! **Observation** (flat `f32`, normalized; the layout is data: [`Task::observation_fields`]):
-//! each entry is `(value − offset) / scale` of a physical quantity with its SI unit:
+//! **Observation and action**: the table of [`crate::observation`] (fixed physical scales, the
+//! same for a policy in the benchmark or the deployed loop), built from what the sensors report.
+//! A [`Command`] can also be applied as is ([`Task::step_command`]): a classical controller's
+//! exact command, which the action then records as the nearest action.
 //!
-//! | name | unit | offset | scale |
-//! |---|---|---|---|
-//! | `position` | m | L/2 | L/2 |
-//! | `reference` | m | L/2 | L/2 |
-//! | `reference_preview_k` (k = 1…P, every `preview_stride` periods ahead) | m | L/2 | L/2 |
-//! | `reference_velocity` | m/s | 0 | 0.5 |
-//! | `error` (x_d − x) | m | 0 | 0.05 |
-//! | `pressure_a`, `pressure_b` | Pa | 0 | P_relief |
-//! | `shaft_speed` | rpm | 0 | nominal speed |
-//! | `previous_pump_action` (and `previous_valve_a/b_action`) | 1 | 0 | 1 |
+//! **Reward**: minus a cost, every term weighted ([`RewardWeights`]), with e the true tracking
+//! error, a the pump action and Δi the change of the commanded pump current:
 //!
-//! The measured quantities are what the sensors report (noise, filter, quantization, delay), so
-//! a classical controller can run on the observation: position, reference and pressures
-//! de-normalize with the layout.
+//! `w_tracking·ln(1 + |e|/e_scale) + w_effort·a² + w_rate·|Δi|/i_max + w_oscillation·min(Δp_pp/1 MPa, 1) + w_energy·min(E_pump/(P_scale·dt), 1)`
 //!
-//! **Action** (`f32` in [−1, 1]): the pump command — the solenoid current `a·i_max`
-//! ([`PumpAction::Current`], default) or a displacement demand through the nominal dead-zone
-//! inverse of §7.1 ([`PumpAction::Displacement`]) — and optionally the two flow-control valves,
-//! opening `(a + 1)/2`.
+//! where Δp_pp is the largest peak-to-peak line pressure inside the period and E_pump the pump
+//! energy delivered in the period.
 //!
-//! **Reward**: minus a cost, every term bounded to [0, 1] and weighted ([`RewardWeights`]):
-//! `w_tracking·min((e/e_scale)², 1) + w_effort·a_pump² + w_rate·min((Δa_pump/2)², 1) +
-//! w_oscillation·min(Δp_pp/1 MPa, 1) + w_energy·min(E_pump/(P_scale·dt), 1)`, where Δp_pp is
-//! the largest peak-to-peak line pressure inside the period and E_pump the pump energy delivered
-//! in the period. A safety event (relief valve, cavitation, end stop) ends the episode
-//! (`terminated`) with reward `−safety_penalty_per_step·(remaining periods + 1)`, which
-//! outweighs any return the rest of the episode could have had. The episode is `truncated` at
-//! its scenario duration.
+//! - The logarithm is sharp at zero (a 0.1 mm offset still costs) and keeps a gradient at large
+//!   errors (a squared error saturated at e_scale gives none past it), while bounded by the
+//!   stroke: ln(1 + 0.508 m/10 mm) = 3.95 on the testbed.
+//! - |Δi|/i_max is the command's total variation in full scales, what the benchmark's smoothness
+//!   criterion charges (a chattering command wears a real solenoid and swash plate). It is taken
+//!   on the current, not the action: through the dead-zone inverse a tiny action crossing zero
+//!   jumps the current by twice the dead-zone start (±630 mA on the testbed), which the action's
+//!   change would not show.
+//!
+//! A safety event (relief valve, cavitation, end stop) ends the episode (`terminated`) with
+//! reward `−safety_penalty_per_step·(remaining periods + 1)`. The default per-step penalty is
+//! above the largest per-period cost of the default weights on the testbed, so ending early never
+//! pays. The episode is `truncated` at its scenario duration.
 
 use crate::env::Env;
 use crate::error::{EnvError, Result};
+use crate::observation::{ActionMapping, ObservationLayout, Observer};
+pub use crate::observation::{ObservationField, PumpAction};
 use crate::plant::{Command, EnergyAccount, PlantState, StepEvents};
 use crate::scenario::{MAX_EPISODE_PERIODS, Scenario};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-/// How the first action entry drives the pump.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PumpAction {
-    /// Solenoid current a·i_max [mA] (the raw actuator, dead zone included).
-    #[default]
-    Current,
-    /// Displacement demand a, sent through the nominal dead-zone inverse (§7.1).
-    Displacement,
-}
-
 /// Weights of the reward terms (see the module docs); all ≥ 0.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
-    /// Weight of the squared normalized tracking error. Default 1.
+    /// Weight of the logarithmic tracking error ln(1 + |e|/e_scale). Default 1.
     pub tracking: f64,
     /// Error scale e_scale [m]. Default 0.01 m.
     pub error_scale_m: f64,
     /// Weight of the squared pump action. Default 0.01.
     pub effort: f64,
-    /// Weight of the squared pump action change. Default 0.05.
+    /// Weight of the pump current's change |Δi|/i_max (its total variation). Default 1.
     pub rate: f64,
-    /// Weight of the in-period pressure oscillation. Default 0.1.
+    /// Weight of the in-period pressure oscillation. Default 0.5.
     pub oscillation: f64,
     /// Weight of the pump energy delivered. Default 0.01.
     pub energy: f64,
     /// Power scale of the energy term [W]. Default 1000 W.
     pub power_scale_w: f64,
-    /// Penalty per remaining period when a safety event ends the episode. Default 2, above the
-    /// largest possible per-period cost with the default weights (1.17).
+    /// Penalty per remaining period when a safety event ends the episode. Default 7, above the
+    /// largest per-period cost with the default weights on the testbed (3.95 + 0.01 + 2 + 0.5 +
+    /// 0.01 = 6.47).
     pub safety_penalty_per_step: f64,
 }
 
@@ -83,11 +70,11 @@ impl Default for RewardWeights {
             tracking: 1.0,
             error_scale_m: 0.01,
             effort: 0.01,
-            rate: 0.05,
-            oscillation: 0.1,
+            rate: 1.0,
+            oscillation: 0.5,
             energy: 0.01,
             power_scale_w: 1000.0,
-            safety_penalty_per_step: 2.0,
+            safety_penalty_per_step: 7.0,
         }
     }
 }
@@ -183,21 +170,25 @@ impl TaskConfig {
 
     /// Number of action entries (1 or 3).
     pub fn action_size(&self) -> usize {
-        if self.valve_actions { 3 } else { 1 }
+        self.actions().size()
     }
-}
 
-/// One entry of the observation layout: `observation = (value − offset) / scale`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ObservationField {
-    /// Name, e.g. `"pressure_a"`.
-    pub name: String,
-    /// SI unit of the physical value, e.g. `"Pa"`.
-    pub unit: &'static str,
-    /// Offset subtracted before scaling [unit].
-    pub offset: f64,
-    /// Scale divided by [unit].
-    pub scale: f64,
+    /// The observation layout of this configuration.
+    pub fn layout(&self) -> ObservationLayout {
+        ObservationLayout {
+            preview_steps: self.preview_steps,
+            preview_stride: self.preview_stride,
+            valve_actions: self.valve_actions,
+        }
+    }
+
+    /// The action mapping of this configuration.
+    pub fn actions(&self) -> ActionMapping {
+        ActionMapping {
+            pump_action: self.pump_action,
+            valve_actions: self.valve_actions,
+        }
+    }
 }
 
 /// The outcome of one [`Task::step`].
@@ -235,39 +226,53 @@ pub struct Task {
     config: TaskConfig,
     env: Env,
     episode_seeds: Pcg64Mcg,
-    previous_action: [f64; 3],
+    observer: Observer,
+    /// Pump current of the last command [mA] (0 at the start of an episode).
+    previous_current_ma: f64,
     last_terms: RewardTerms,
     last_events: StepEvents,
     done: bool,
 }
 
 impl Task {
-    /// A task on `scenario`; the first episode is drawn with `seed`.
+    /// A task on `scenario`; the first episode is the one `scenario.sample(seed)` draws (the
+    /// benchmark's episode for `seed`).
     pub fn new(scenario: Scenario, config: TaskConfig, seed: u64) -> Result<Self> {
         config.validate()?;
-        let mut episode_seeds = Pcg64Mcg::seed_from_u64(seed);
-        let env = Env::new(scenario.sample(episode_seeds.next_u64())?);
+        let env = Env::new(scenario.sample(seed)?);
+        let mut observer = Observer::new(config.layout(), env.period_s());
+        let o = env.observation();
+        observer.sense(&o.measurement, &o.reference);
         Ok(Self {
             scenario,
             config,
             env,
-            episode_seeds,
-            previous_action: [0.0; 3],
+            episode_seeds: Pcg64Mcg::seed_from_u64(seed),
+            observer,
+            previous_current_ma: 0.0,
             last_terms: RewardTerms::default(),
             last_events: StepEvents::default(),
             done: false,
         })
     }
 
-    /// Starts a new episode: with `Some(seed)` the episode-seed stream restarts from `seed`, with
-    /// `None` it continues, so a seeded sequence of episodes is reproducible.
+    /// Starts a new episode: with `Some(seed)` the episode `scenario.sample(seed)` (and the
+    /// episode-seed stream restarts from `seed`), with `None` the next episode of the stream, so
+    /// a seeded sequence of episodes is reproducible.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<()> {
-        if let Some(seed) = seed {
-            self.episode_seeds = Pcg64Mcg::seed_from_u64(seed);
-        }
-        let episode = self.scenario.sample(self.episode_seeds.next_u64())?;
+        let episode_seed = match seed {
+            Some(seed) => {
+                self.episode_seeds = Pcg64Mcg::seed_from_u64(seed);
+                seed
+            }
+            None => self.episode_seeds.next_u64(),
+        };
+        let episode = self.scenario.sample(episode_seed)?;
         self.env.renew(episode);
-        self.previous_action = [0.0; 3];
+        self.observer.reset();
+        self.previous_current_ma = 0.0;
+        let o = self.env.observation();
+        self.observer.sense(&o.measurement, &o.reference);
         self.last_terms = RewardTerms::default();
         self.last_events = StepEvents::default();
         self.done = false;
@@ -286,117 +291,48 @@ impl Task {
 
     /// Number of observation entries.
     pub fn observation_size(&self) -> usize {
-        7 + self.config.preview_steps + self.config.action_size()
+        self.observer.layout().size()
     }
 
-    /// The observation layout (names, units, offsets, scales), in order.
+    /// The observation layout (names, units, offsets, scales, bounds), in order.
     pub fn observation_fields(&self) -> Vec<ObservationField> {
-        let p = &self.env.episode().nominal;
-        let half_stroke = 0.5 * p.cylinder.stroke_m;
-        let field = |name: String, unit, offset, scale| ObservationField {
-            name,
-            unit,
-            offset,
-            scale,
-        };
-        let mut fields = vec![
-            field("position".into(), "m", half_stroke, half_stroke),
-            field("reference".into(), "m", half_stroke, half_stroke),
-        ];
-        for k in 1..=self.config.preview_steps {
-            fields.push(field(format!("reference_preview_{k}"), "m", half_stroke, half_stroke));
-        }
-        fields.push(field("reference_velocity".into(), "m/s", 0.0, 0.5));
-        fields.push(field("error".into(), "m", 0.0, 0.05));
-        fields.push(field("pressure_a".into(), "Pa", 0.0, p.valves.relief_pressure_pa));
-        fields.push(field("pressure_b".into(), "Pa", 0.0, p.valves.relief_pressure_pa));
-        fields.push(field("shaft_speed".into(), "rpm", 0.0, p.pump.shaft_speed_rpm));
-        fields.push(field("previous_pump_action".into(), "1", 0.0, 1.0));
-        if self.config.valve_actions {
-            fields.push(field("previous_valve_a_action".into(), "1", 0.0, 1.0));
-            fields.push(field("previous_valve_b_action".into(), "1", 0.0, 1.0));
-        }
-        fields
+        self.observer.layout().fields()
     }
 
     /// Writes the observation into `out` (length [`Task::observation_size`]).
     pub fn observe(&self, out: &mut [f32]) {
-        let p = &self.env.episode().nominal;
-        let half_stroke = 0.5 * p.cylinder.stroke_m;
         let o = self.env.observation();
-        let m = &o.measurement;
-        let stroke = |x: f64| ((x - half_stroke) / half_stroke) as f32;
-        let mut i = 0;
-        let mut push = |v: f32| {
-            out[i] = v;
-            i += 1;
-        };
-        push(stroke(m.position_m));
-        push(stroke(o.reference.position_m));
-        let preview_span = self.config.preview_steps * self.config.preview_stride;
-        let preview = self.env.reference_preview(preview_span);
-        for k in 1..=self.config.preview_steps {
-            let index = k * self.config.preview_stride - 1;
-            let x = preview
-                .get(index)
-                .or(preview.last())
-                .map_or(o.reference.position_m, |r| r.position_m);
-            push(stroke(x));
-        }
-        push((o.reference.velocity_m_per_s / 0.5) as f32);
-        push(((o.reference.position_m - m.position_m) / 0.05) as f32);
-        push((m.pressure_a_pa / p.valves.relief_pressure_pa) as f32);
-        push((m.pressure_b_pa / p.valves.relief_pressure_pa) as f32);
-        push((m.shaft_speed_rpm / p.pump.shaft_speed_rpm) as f32);
-        for &a in &self.previous_action[..self.config.action_size()] {
-            push(a as f32);
-        }
+        let preview = self.env.reference_preview(self.observer.layout().preview_periods());
+        self.observer.write(&o.measurement, &o.reference, preview, out);
     }
 
-    /// The command an action asks for (clamped to [−1, 1]; non-finite entries are an error).
+    /// The command an action asks for (clamped to [−1, 1]; a wrong length or a non-finite entry
+    /// is an error).
     pub fn command(&self, action: &[f32]) -> Result<Command> {
-        let n = self.config.action_size();
-        if action.len() != n {
-            return Err(EnvError::InvalidInput {
-                field: "action",
-                value: action.len() as f64,
-                reason: if n == 1 {
-                    "expected 1 entry (pump)"
-                } else {
-                    "expected 3 entries (pump, valve a, valve b)"
-                },
-            });
-        }
-        if let Some(&bad) = action.iter().find(|a| !a.is_finite()) {
-            return Err(EnvError::InvalidInput {
-                field: "action",
-                value: f64::from(bad),
-                reason: "actions must be finite",
-            });
-        }
-        let a = |k: usize| f64::from(action[k]).clamp(-1.0, 1.0);
-        let prior = &self.env.episode().nominal;
-        let pump_current_ma = match self.config.pump_action {
-            PumpAction::Current => a(0) * prior.pump.max_current_ma,
-            PumpAction::Displacement => {
-                let (i_a, i_b) = (prior.pump.dead_zone_start_ma, prior.pump.full_displacement_current_ma);
-                if a(0) == 0.0 {
-                    0.0
-                } else {
-                    a(0).signum() * (i_a + a(0).abs() * (i_b - i_a))
-                }
-            }
-        };
-        let valve = |k: usize| if n == 3 { 0.5 * (a(k) + 1.0) } else { 0.0 };
-        Ok(Command {
-            pump_current_ma,
-            valve_a: valve(1),
-            valve_b: valve(2),
-        })
+        let mapping = self.config.actions();
+        mapping.check(action)?;
+        Ok(mapping.command(action, &self.env.episode().nominal))
     }
 
     /// Runs one control period with `action`. Stepping a finished episode is an error.
     pub fn step(&mut self, action: &[f32]) -> Result<Transition> {
+        let command = self.command(action)?;
+        let mut taken = [0.0; 3];
+        for (slot, &a) in taken.iter_mut().zip(action) {
+            *slot = f64::from(a).clamp(-1.0, 1.0);
+        }
+        self.advance(&command, taken)
+    }
+
+    /// Runs one control period with `command` applied as is (valves included, whatever the
+    /// action size); the observation records the action that asks for it
+    /// ([`ActionMapping::action`]). Stepping a finished episode is an error.
+    pub fn step_command(&mut self, command: &Command) -> Result<Transition> {
+        let taken = self.config.actions().action(command, &self.env.episode().nominal);
+        self.advance(command, taken)
+    }
+
+    fn advance(&mut self, command: &Command, taken: [f64; 3]) -> Result<Transition> {
         if self.done {
             return Err(EnvError::InvalidInput {
                 field: "step",
@@ -404,21 +340,21 @@ impl Task {
                 reason: "the episode has ended: reset first",
             });
         }
-        let command = self.command(action)?;
         let energy_before = self.env.plant().energy().pump_delivered_j;
-        let step = self.env.step(&command)?;
+        let step = self.env.step(command)?;
         let w = self.config.reward;
         let o = &step.observation;
         let error = o.reference.position_m - step.state.position_m;
-        let pump = f64::from(action[0]).clamp(-1.0, 1.0);
+        let pump = taken[0];
         let s = &step.summary;
         let peak_to_peak = (s.pressure_a_range_pa[1] - s.pressure_a_range_pa[0])
             .max(s.pressure_b_range_pa[1] - s.pressure_b_range_pa[0]);
         let power = (self.env.plant().energy().pump_delivered_j - energy_before) / self.env.period_s();
         let mut terms = RewardTerms {
-            tracking: w.tracking * ((error / w.error_scale_m).powi(2)).min(1.0),
+            tracking: w.tracking * (error.abs() / w.error_scale_m).ln_1p(),
             effort: w.effort * pump * pump,
-            rate: w.rate * (0.5 * (pump - self.previous_action[0])).powi(2).min(1.0),
+            rate: w.rate * (command.pump_current_ma - self.previous_current_ma).abs()
+                / self.env.episode().nominal.pump.max_current_ma,
             oscillation: w.oscillation * (peak_to_peak / 1e6).min(1.0),
             energy: w.energy * (power / w.power_scale_w).clamp(0.0, 1.0),
             safety: 0.0,
@@ -428,9 +364,9 @@ impl Task {
             let remaining = self.env.periods().saturating_sub(o.period);
             terms.safety = w.safety_penalty_per_step * (remaining + 1) as f64;
         }
-        for (k, slot) in self.previous_action[..self.config.action_size()].iter_mut().enumerate() {
-            *slot = f64::from(action[k]).clamp(-1.0, 1.0);
-        }
+        self.observer.acted(&taken);
+        self.previous_current_ma = command.pump_current_ma;
+        self.observer.sense(&o.measurement, &o.reference);
         self.last_terms = terms;
         self.last_events = s.events;
         let truncated = step.finished && !terminated;
@@ -515,6 +451,32 @@ mod tests {
     }
 
     #[test]
+    fn a_seed_gives_the_episode_the_benchmark_draws_for_it() {
+        let scenario = Scenario::builtin("randomized").unwrap();
+        let mut t = Task::new(scenario.clone(), TaskConfig::default(), 7).unwrap();
+        assert_eq!(t.env().episode(), &scenario.sample(7).unwrap());
+        t.reset(Some(11)).unwrap();
+        assert_eq!(t.env().episode(), &scenario.sample(11).unwrap());
+    }
+
+    #[test]
+    fn a_command_step_applies_the_command_and_records_its_action() {
+        let mut by_action = task(TaskConfig::default());
+        let mut by_command = task(TaskConfig::default());
+        let command = by_action.command(&[0.5]).unwrap();
+        let a = by_action.step(&[0.5]).unwrap();
+        let b = by_command.step_command(&command).unwrap();
+        assert_eq!(a, b);
+        let mut obs = [
+            vec![0.0; by_action.observation_size()],
+            vec![0.0; by_action.observation_size()],
+        ];
+        by_action.observe(&mut obs[0]);
+        by_command.observe(&mut obs[1]);
+        assert_eq!(obs[0], obs[1]);
+    }
+
+    #[test]
     fn bad_actions_are_errors_naming_the_problem() {
         let mut t = task(TaskConfig::default());
         let e = t.step(&[0.1, 0.2]).unwrap_err().to_string();
@@ -536,7 +498,7 @@ mod tests {
         }
         let tr = last.expect("full extension hits the end stop or the relief valve");
         let remaining = (t.max_episode_steps() - t.env().observation().period) as f64;
-        assert!(tr.reward < -1.17 * remaining, "{}", tr.reward);
+        assert!(tr.reward < -6.47 * remaining, "{}", tr.reward);
         assert!(t.step(&[0.0]).is_err(), "a finished episode needs a reset");
     }
 }

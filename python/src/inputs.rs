@@ -1,6 +1,6 @@
-//! Constructor inputs from Python: the scenario (a built-in name, a path to a `.toml` file or a
-//! dict of the same content), an optional preset replacing the scenario's plant, an optional
-//! control rate, and the task options as JSON.
+//! Constructor inputs from Python: the scenario (a built-in name, a path to a `.toml` file, a
+//! dict of the same content, or a scenario of a benchmark suite by name), an optional preset
+//! replacing the scenario's plant, an optional control rate, and the task options as JSON.
 //!
 //! A replaced preset or rate is written into the scenario's TOML table, and the whole scenario
 //! is read again (`Scenario::from_toml_str`), so every range the scenario checks against its
@@ -18,7 +18,8 @@ use valveless_env::error::{EnvError, Result};
 use valveless_env::scenario::Scenario;
 use valveless_env::task::TaskConfig;
 
-use crate::errors::{ConfigError, guard};
+use crate::errors::{ConfigError, UnknownNameError, guard};
+use valveless_bench::suite::Suite;
 
 /// Where the scenario text comes from.
 enum Source {
@@ -115,13 +116,50 @@ fn text(source: &Source) -> Result<(String, String)> {
     }
 }
 
-/// Reads the scenario, with `preset` and `control_rate_hz` replacing the scenario's own.
+/// The scenario `name` of the benchmark suite `suite` (a built-in name or a suite file), exactly
+/// as `valveless bench` runs it.
+fn suite_scenario(suite: &str, name: Option<&Bound<'_, PyAny>>) -> PyResult<Scenario> {
+    let Some(name) = name.filter(|s| !s.is_none()) else {
+        return Err(PyTypeError::new_err(format!(
+            "suite={suite:?} needs scenario=<name of one of its scenarios>"
+        )));
+    };
+    let name: String = name.extract().map_err(|_| {
+        PyTypeError::new_err("with suite=..., scenario must be the name of one of the suite's scenarios")
+    })?;
+    let suite = Suite::load(suite).map_err(|e| ConfigError::new_err(e.to_string()))?;
+    match suite.scenario(&name) {
+        Some(s) => Ok(s.scenario.clone()),
+        None => Err(UnknownNameError::new_err(format!(
+            "suite `{}` has no scenario `{name}` (known: {})",
+            suite.info().name,
+            suite
+                .scenarios
+                .iter()
+                .map(|s| s.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))),
+    }
+}
+
+/// Reads the scenario, with `preset` and `control_rate_hz` replacing the scenario's own; with
+/// `suite`, `scenario` names one of the suite's scenarios, run as the suite defines it.
 pub fn scenario(
     py: Python<'_>,
     scenario: Option<&Bound<'_, PyAny>>,
+    suite: Option<&str>,
     preset: Option<&str>,
     control_rate_hz: Option<f64>,
 ) -> PyResult<Scenario> {
+    if let Some(suite) = suite {
+        if preset.is_some() || control_rate_hz.is_some() {
+            return Err(ConfigError::new_err(format!(
+                "a scenario of suite `{suite}` runs as the suite defines it: leave preset and control_rate_hz unset"
+            )));
+        }
+        return suite_scenario(suite, scenario);
+    }
     let source = source(py, scenario)?;
     guard(|| {
         if let Some(rate) = control_rate_hz

@@ -13,8 +13,18 @@ pub fn names(fields: &[ObservationField]) -> Vec<String> {
 }
 
 /// SI unit of each observation entry.
-pub fn units(fields: &[ObservationField]) -> Vec<&'static str> {
-    fields.iter().map(|f| f.unit).collect()
+pub fn units(fields: &[ObservationField]) -> Vec<String> {
+    fields.iter().map(|f| f.unit.clone()).collect()
+}
+
+/// Lowest physically reachable normalized value of each entry (`(low − offset)/scale`).
+pub fn lows(fields: &[ObservationField]) -> Vec<f64> {
+    fields.iter().map(|f| (f.low - f.offset) / f.scale).collect()
+}
+
+/// Highest physically reachable normalized value of each entry.
+pub fn highs(fields: &[ObservationField]) -> Vec<f64> {
+    fields.iter().map(|f| (f.high - f.offset) / f.scale).collect()
 }
 
 /// `value` as Python dicts, lists, floats, ints, bools and strings (non-finite floats → None).

@@ -8,8 +8,10 @@
 //! - [`task::PyTask`] (`_core.Task`): one environment — reset, observe, step, info, layout;
 //! - [`vector::PyVecTask`] (`_core.VecTask`): a batch stepped in one call on its own threads with
 //!   the GIL released, in gymnasium's next-step or same-step autoreset mode;
-//! - [`controller::PyController`] (`_core.Controller`): any classical controller acting on the
-//!   task's observations (DESIGN §3: the same trait as the benchmark and the deployed loop);
+//! - [`controller::PyController`] (`_core.Controller`): any controller of the leaderboard wired
+//!   to a task's sensors, answering with a [`task::PyCommand`] (`_core.Command`) that the task
+//!   applies as is (DESIGN §3: the same trait as the benchmark and the deployed loop);
+//! - [`bench::bench_run`] (`_core.bench_run`): one cell of the Rust benchmark, result and trace;
 //! - [`errors`]: every `EnvError` variant as a specific Python exception, panics as
 //!   `RuntimeError`;
 //! - [`inputs`]: scenario (name, path or dict), preset, control rate and task options;
@@ -18,6 +20,7 @@
 //! The typed interface is `python/valveless/_core.pyi`; it is tested from Python
 //! (`tests/python`), since a Rust test harness for an extension module would need libpython.
 
+pub mod bench;
 pub mod controller;
 pub mod errors;
 pub mod info;
@@ -58,10 +61,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("PARALLEL_MIN_BATCH", valveless_env::vector::PARALLEL_MIN_BATCH)?;
+    m.add("OBSERVATION_LAYOUT_VERSION", valveless_env::observation::LAYOUT_VERSION)?;
     m.add_class::<task::PyTask>()?;
     m.add_class::<vector::PyVecTask>()?;
     m.add_class::<controller::PyController>()?;
+    m.add_class::<task::PyCommand>()?;
     m.add_function(wrap_pyfunction!(controller::controller_names, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::bench_run, m)?)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("UnknownNameError", py.get_type::<errors::UnknownNameError>())?;
     m.add("InvalidInputError", py.get_type::<errors::InvalidInputError>())?;

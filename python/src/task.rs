@@ -1,15 +1,17 @@
 //! `valveless._core.Task`: one environment ([`Task`]) for Python.
 //!
 //! It also records what is needed to rebuild its exact state elsewhere (for pickling): the last
-//! explicit seed, the number of unseeded resets since, and the actions of the current episode.
+//! explicit seed, the number of unseeded resets since, and the steps (actions or commands) of the
+//! current episode.
 //! Replaying them on a task built from the same arguments gives a bitwise identical state,
 //! because every draw comes from those seeds (DESIGN §2.5).
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use valveless_env::info::StepInfo;
-use valveless_env::task::{ObservationField, Task};
+use valveless_env::plant::Command;
+use valveless_env::task::{ObservationField, Task, Transition};
 
 use crate::errors::{guard, guard_py};
 use crate::{info, inputs, layout};
@@ -23,8 +25,64 @@ pub struct PyTask {
     seed: u64,
     /// Resets without a seed since then.
     resets: u64,
-    /// Actions of the current episode, row after row.
-    actions: Vec<f32>,
+    /// Steps of the current episode.
+    steps: Vec<Taken>,
+}
+
+/// One step as it was asked for, to replay it the same way.
+#[derive(Clone, Debug)]
+enum Taken {
+    Action(Vec<f32>),
+    Command(Command),
+}
+
+/// `valveless._core.Command`: a physical command applied as is — pump solenoid current [mA]
+/// and the two flow-control valve openings [0, 1] — what a classical controller answers.
+#[pyclass(module = "valveless._core", name = "Command", frozen, eq, from_py_object)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PyCommand(pub Command);
+
+#[pymethods]
+impl PyCommand {
+    /// A command; the valves default to closed.
+    #[new]
+    #[pyo3(signature = (pump_current_ma, valve_a=0.0, valve_b=0.0))]
+    fn new(pump_current_ma: f64, valve_a: f64, valve_b: f64) -> Self {
+        Self(Command {
+            pump_current_ma,
+            valve_a,
+            valve_b,
+        })
+    }
+
+    /// Pump solenoid current [mA].
+    #[getter]
+    fn pump_current_ma(&self) -> f64 {
+        self.0.pump_current_ma
+    }
+
+    /// Opening of flow-control valve 4a, 0…1.
+    #[getter]
+    fn valve_a(&self) -> f64 {
+        self.0.valve_a
+    }
+
+    /// Opening of flow-control valve 4b, 0…1.
+    #[getter]
+    fn valve_b(&self) -> f64 {
+        self.0.valve_b
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Command(pump_current_ma={:?}, valve_a={:?}, valve_b={:?})",
+            self.0.pump_current_ma, self.0.valve_a, self.0.valve_b
+        )
+    }
+
+    fn __getnewargs__(&self) -> (f64, f64, f64) {
+        (self.0.pump_current_ma, self.0.valve_a, self.0.valve_b)
+    }
 }
 
 /// The entries of a 1-D float32 array (copied only if it is not contiguous).
@@ -41,10 +99,13 @@ impl PyTask {
         &self.task
     }
 
-    fn step_inner(&mut self, action: &[f32]) -> PyResult<(f64, bool, bool)> {
+    fn step_inner(&mut self, taken: Taken) -> PyResult<(f64, bool, bool)> {
         let task = &mut self.task;
-        let t = guard(|| task.step(action))?;
-        self.actions.extend_from_slice(action);
+        let t: Transition = guard(|| match &taken {
+            Taken::Action(action) => task.step(action),
+            Taken::Command(command) => task.step_command(command),
+        })?;
+        self.steps.push(taken);
         Ok((t.reward, t.terminated, t.truncated))
     }
 
@@ -55,7 +116,7 @@ impl PyTask {
             Some(s) => (self.seed, self.resets) = (s, 0),
             None => self.resets += 1,
         }
-        self.actions.clear();
+        self.steps.clear();
         Ok(())
     }
 
@@ -68,22 +129,26 @@ impl PyTask {
 
 #[pymethods]
 impl PyTask {
-    /// Builds the task; the first episode is drawn from `seed`.
+    /// Builds the task; the first episode is the one the benchmark draws for `seed`.
     ///
-    /// `scenario`: a built-in name, a path to a scenario `.toml` or a dict of its content;
-    /// `preset`: a built-in preset replacing the scenario's plant; `control_rate_hz`: replaces
-    /// the scenario's rate; `config`: the task options (`TaskConfig`) as a JSON string.
+    /// `scenario`: a built-in name, a path to a scenario `.toml` or a dict of its content, or
+    /// with `suite` (a built-in suite name or a suite file) the name of one of the suite's
+    /// scenarios; `preset`: a built-in preset replacing the scenario's plant;
+    /// `control_rate_hz`: replaces the scenario's rate; `config`: the task options
+    /// (`TaskConfig`) as a JSON string.
     #[new]
-    #[pyo3(signature = (scenario=None, *, preset=None, control_rate_hz=None, config=None, seed=0))]
+    #[pyo3(signature = (scenario=None, *, suite=None, preset=None, control_rate_hz=None, config=None, seed=0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         scenario: Option<&Bound<'_, PyAny>>,
+        suite: Option<&str>,
         preset: Option<&str>,
         control_rate_hz: Option<f64>,
         config: Option<&str>,
         seed: u64,
     ) -> PyResult<Self> {
-        let scenario = inputs::scenario(py, scenario, preset, control_rate_hz)?;
+        let scenario = inputs::scenario(py, scenario, suite, preset, control_rate_hz)?;
         let config = inputs::task_config(config)?;
         let task = guard(|| Task::new(scenario, config, seed))?;
         Ok(Self {
@@ -91,12 +156,12 @@ impl PyTask {
             task,
             seed,
             resets: 0,
-            actions: Vec::new(),
+            steps: Vec::new(),
         })
     }
 
-    /// Starts a new episode: with a seed the episode-seed stream restarts from it, without one
-    /// it continues (a seeded sequence of episodes is reproducible).
+    /// Starts a new episode: with a seed the benchmark's episode for that seed (and the
+    /// episode-seed stream restarts from it), without one the next episode of the stream.
     #[pyo3(signature = (seed=None))]
     fn reset(&mut self, seed: Option<u64>) -> PyResult<()> {
         self.reset_inner(seed)
@@ -109,8 +174,7 @@ impl PyTask {
 
     /// Runs one control period; returns `(reward, terminated, truncated)`.
     fn step(&mut self, action: PyReadonlyArray1<'_, f32>) -> PyResult<(f64, bool, bool)> {
-        let action = entries(&action);
-        self.step_inner(&action)
+        self.step_inner(Taken::Action(entries(&action)))
     }
 
     /// `step`, then the new observation and (with `with_info`) the info, in one call:
@@ -123,10 +187,32 @@ impl PyTask {
         action: PyReadonlyArray1<'_, f32>,
         with_info: bool,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Option<Bound<'py, PyDict>>)> {
-        let action = entries(&action);
-        let (reward, terminated, truncated) = self.step_inner(&action)?;
+        let (reward, terminated, truncated) = self.step_inner(Taken::Action(entries(&action)))?;
         let info = if with_info { Some(self.info(py)?) } else { None };
         Ok((self.observation(py), reward, terminated, truncated, info))
+    }
+
+    /// `transition` with a `Command` applied as is (valves included whatever the action size);
+    /// the observation's previous action records the action that asks for it.
+    #[pyo3(signature = (command, with_info=true))]
+    #[allow(clippy::type_complexity)]
+    fn transition_command<'py>(
+        &mut self,
+        py: Python<'py>,
+        command: PyCommand,
+        with_info: bool,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Option<Bound<'py, PyDict>>)> {
+        let (reward, terminated, truncated) = self.step_inner(Taken::Command(command.0))?;
+        let info = if with_info { Some(self.info(py)?) } else { None };
+        Ok((self.observation(py), reward, terminated, truncated, info))
+    }
+
+    /// The action (float32, clamped) that asks for `command` under this task's action mapping
+    /// (valve openings dropped without valve actions).
+    fn action_of<'py>(&self, py: Python<'py>, command: PyCommand) -> Bound<'py, PyArray1<f32>> {
+        let mapping = self.task.config().actions();
+        let action = mapping.action(&command.0, &self.task.env().episode().nominal);
+        PyArray1::from_iter(py, action[..mapping.size()].iter().map(|&a| a as f32))
     }
 
     /// True state, energy account, reward terms and safety events of the last step.
@@ -153,8 +239,20 @@ impl PyTask {
 
     /// SI unit of each observation entry's physical value.
     #[getter]
-    fn observation_units(&self) -> Vec<&'static str> {
+    fn observation_units(&self) -> Vec<String> {
         layout::units(&self.fields)
+    }
+
+    /// Normalized lower bounds of the entries (generous physical limits).
+    #[getter]
+    fn observation_lows(&self) -> Vec<f64> {
+        layout::lows(&self.fields)
+    }
+
+    /// Normalized upper bounds of the entries (generous physical limits).
+    #[getter]
+    fn observation_highs(&self) -> Vec<f64> {
+        layout::highs(&self.fields)
     }
 
     /// Offsets: observation = (value − offset) / scale.
@@ -199,24 +297,33 @@ impl PyTask {
         self.task.is_done()
     }
 
-    /// `(seed, resets, actions)`: replaying them with `restore` on a task built from the same
-    /// arguments reproduces the current state exactly.
-    fn replay_state<'py>(&self, py: Python<'py>) -> PyResult<(u64, u64, Bound<'py, PyArray2<f32>>)> {
-        let n = self.task.config().action_size();
-        let actions = PyArray1::from_slice(py, &self.actions).reshape([self.actions.len() / n, n])?;
-        Ok((self.seed, self.resets, actions))
+    /// `(seed, resets, steps)`: replaying them with `restore` on a task built from the same
+    /// arguments reproduces the current state exactly. A step is a float32 action array or a
+    /// `Command`.
+    fn replay_state<'py>(&self, py: Python<'py>) -> PyResult<(u64, u64, Vec<Bound<'py, PyAny>>)> {
+        let steps = self
+            .steps
+            .iter()
+            .map(|taken| match taken {
+                Taken::Action(a) => Ok(PyArray1::from_slice(py, a).into_any()),
+                Taken::Command(c) => Ok(Bound::new(py, PyCommand(*c))?.into_any()),
+            })
+            .collect::<PyResult<_>>()?;
+        Ok((self.seed, self.resets, steps))
     }
 
-    /// Replays a `replay_state`: reset with `seed`, `resets` unseeded resets, then the actions.
-    fn restore(&mut self, seed: u64, resets: u64, actions: PyReadonlyArray2<'_, f32>) -> PyResult<()> {
+    /// Replays a `replay_state`: reset with `seed`, `resets` unseeded resets, then the steps.
+    fn restore(&mut self, seed: u64, resets: u64, steps: Vec<Bound<'_, PyAny>>) -> PyResult<()> {
         self.reset_inner(Some(seed))?;
         for _ in 0..resets {
             self.reset_inner(None)?;
         }
-        let actions = actions.as_array();
-        for row in actions.rows() {
-            let row = row.to_vec();
-            self.step_inner(&row)?;
+        for step in steps {
+            let taken = match step.extract::<PyCommand>() {
+                Ok(c) => Taken::Command(c.0),
+                Err(_) => Taken::Action(entries(&step.extract::<PyReadonlyArray1<'_, f32>>()?)),
+            };
+            self.step_inner(taken)?;
         }
         Ok(())
     }

@@ -189,12 +189,13 @@ impl PyVecTask {
     /// within the step that ended it; the last observation goes to `final_obs`).
     /// `num_threads`: threads of this batch's pool (0 = one per core).
     #[new]
-    #[pyo3(signature = (scenario=None, *, seeds, preset=None, control_rate_hz=None, config=None, autoreset="next-step", num_threads=0))]
+    #[pyo3(signature = (scenario=None, *, seeds, suite=None, preset=None, control_rate_hz=None, config=None, autoreset="next-step", num_threads=0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         scenario: Option<&Bound<'_, PyAny>>,
         seeds: Vec<u64>,
+        suite: Option<&str>,
         preset: Option<&str>,
         control_rate_hz: Option<f64>,
         config: Option<&str>,
@@ -210,7 +211,7 @@ impl PyVecTask {
                 )));
             }
         };
-        let scenario = inputs::scenario(py, scenario, preset, control_rate_hz)?;
+        let scenario = inputs::scenario(py, scenario, suite, preset, control_rate_hz)?;
         let config = inputs::task_config(config)?;
         let inner =
             py.detach(|| std::panic::catch_unwind(|| VecTask::new(&scenario, config, &seeds, autoreset, num_threads)));
@@ -392,8 +393,20 @@ impl PyVecTask {
 
     /// SI unit of each observation entry's physical value.
     #[getter]
-    fn observation_units(&self) -> Vec<&'static str> {
+    fn observation_units(&self) -> Vec<String> {
         layout::units(&self.fields)
+    }
+
+    /// Normalized lower bounds of the entries (generous physical limits).
+    #[getter]
+    fn observation_lows(&self) -> Vec<f64> {
+        layout::lows(&self.fields)
+    }
+
+    /// Normalized upper bounds of the entries (generous physical limits).
+    #[getter]
+    fn observation_highs(&self) -> Vec<f64> {
+        layout::highs(&self.fields)
     }
 
     /// Offsets: observation = (value − offset) / scale.

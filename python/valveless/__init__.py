@@ -5,7 +5,7 @@ hydraulic cylinders, on the Rust simulation of the ``valveless-env`` crate.
 >>> env = gymnasium.make("valveless/SingleRod-v0")
 >>> obs, info = env.reset(seed=0)
 >>> obs.shape, env.action_space.shape
-((13,), (1,))
+((14,), (1,))
 
 - :class:`SingleRodEnv` (``valveless/SingleRod-v0``) and its Rust-batched vector environment
   :class:`SingleRodVectorEnv` (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``);
@@ -13,6 +13,8 @@ hydraulic cylinders, on the Rust simulation of the ``valveless-env`` crate.
   option problems, naming the field), :class:`UnknownNameError` (an unknown preset or scenario
   name), :class:`InvalidInputError` (a ``ValueError``: bad actions, seeds, sizes) and
   :class:`ResetNeeded` (a ``RuntimeError``: stepping a finished episode);
+- :class:`Command`: a physical command (pump current, valve openings) that ``env.step`` applies
+  as is — what the controllers of :mod:`valveless.controllers` answer;
 - :func:`scenario_names`, :func:`preset_names`, :func:`scenario_text`, :func:`preset_text`: the
   built-in data files.
 """
@@ -20,6 +22,7 @@ hydraulic cylinders, on the Rust simulation of the ``valveless-env`` crate.
 import gymnasium
 
 from valveless._core import (
+    Command,
     ConfigError,
     InvalidInputError,
     ResetNeeded,
@@ -30,7 +33,7 @@ from valveless._core import (
     scenario_names,
     scenario_text,
 )
-from valveless.envs import DEFAULT_MAX_EPISODE_STEPS, SingleRodEnv
+from valveless.envs import SingleRodEnv
 from valveless.vector import SingleRodVectorEnv
 
 #: The gymnasium id of the single-rod cylinder tracking task.
@@ -41,11 +44,11 @@ if ENV_ID not in gymnasium.registry:
         id=ENV_ID,
         entry_point="valveless.envs:SingleRodEnv",
         vector_entry_point="valveless.vector:SingleRodVectorEnv",
-        max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
     )
 
 __all__ = [
     "ENV_ID",
+    "Command",
     "ConfigError",
     "InvalidInputError",
     "ResetNeeded",

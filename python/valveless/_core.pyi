@@ -2,8 +2,9 @@
 
 Scenario inputs: a built-in name (:func:`scenario_names`), a path to a scenario ``.toml`` (a
 ``str`` ending in ``.toml`` or containing a path separator, or an ``os.PathLike``), or a dict of
-the same content. ``preset`` replaces the scenario's plant preset and ``control_rate_hz`` its
-rate; the scenario is then checked again. ``config`` is a JSON object of the task options
+the same content; with ``suite`` (a built-in suite name or a suite file), the name of one of the
+suite's scenarios, exactly as ``valveless bench`` runs it. ``preset`` replaces the scenario's
+plant preset and ``control_rate_hz`` its rate; the scenario is then checked again. ``config`` is a JSON object of the task options
 (``TaskConfig`` of ``env/src/task.rs``: ``preview_steps``, ``preview_stride``, ``pump_action``
 ``"current"``/``"displacement"``, ``valve_actions``, ``reward`` {weights},
 ``terminate_on_safety_event``); unknown keys are a :class:`ConfigError`.
@@ -18,6 +19,9 @@ import numpy.typing as npt
 __version__: Final[str]
 #: Below this many environments a :class:`VecTask` steps on the calling thread.
 PARALLEL_MIN_BATCH: Final[int]
+
+#: Version of the observation layout (``env/src/observation.rs``).
+OBSERVATION_LAYOUT_VERSION: Final[int]
 
 class ConfigError(ValueError):
     """Invalid scenario, preset or task option (syntax, missing/unknown field, unit, range)."""
@@ -54,13 +58,15 @@ class Task:
         self,
         scenario: ScenarioInput | None = None,
         *,
+        suite: str | None = None,
         preset: str | None = None,
         control_rate_hz: float | None = None,
         config: str | None = None,
         seed: int = 0,
     ) -> None: ...
     def reset(self, seed: int | None = None) -> None:
-        """New episode; a seed restarts the episode-seed stream, None continues it."""
+        """New episode: a seed gives the benchmark's episode of that seed and restarts the
+        episode-seed stream, None continues it."""
     def observe(self) -> npt.NDArray[np.float32]: ...
     def step(self, action: npt.NDArray[np.float32]) -> tuple[float, bool, bool]:
         """One control period: ``(reward, terminated, truncated)``."""
@@ -68,6 +74,12 @@ class Task:
         self, action: npt.NDArray[np.float32], with_info: bool = True
     ) -> tuple[npt.NDArray[np.float32], float, bool, bool, Info | None]:
         """``step`` + ``observe`` (+ ``info``) in one call."""
+    def transition_command(
+        self, command: Command, with_info: bool = True
+    ) -> tuple[npt.NDArray[np.float32], float, bool, bool, Info | None]:
+        """``transition`` with a :class:`Command` applied as is (valves included)."""
+    def action_of(self, command: Command) -> npt.NDArray[np.float32]:
+        """The action that asks for ``command`` under this task's action mapping."""
     def info(self) -> Info:
         """``time_s``, true state, reference, ``episode_seed``, and the dicts ``energy`` [J],
         ``reward_terms`` and ``safety_events`` (see ``env/src/info.rs``)."""
@@ -84,6 +96,10 @@ class Task:
     @property
     def observation_scales(self) -> list[float]: ...
     @property
+    def observation_lows(self) -> list[float]: ...
+    @property
+    def observation_highs(self) -> list[float]: ...
+    @property
     def observation_size(self) -> int: ...
     @property
     def action_size(self) -> int: ...
@@ -93,9 +109,9 @@ class Task:
     def control_period_s(self) -> float: ...
     @property
     def is_done(self) -> bool: ...
-    def replay_state(self) -> tuple[int, int, npt.NDArray[np.float32]]:
-        """``(seed, resets, actions)`` of the current state, for :meth:`restore`."""
-    def restore(self, seed: int, resets: int, actions: npt.NDArray[np.float32]) -> None:
+    def replay_state(self) -> tuple[int, int, list[npt.NDArray[np.float32] | Command]]:
+        """``(seed, resets, steps)`` of the current state, for :meth:`restore`."""
+    def restore(self, seed: int, resets: int, steps: list[npt.NDArray[np.float32] | Command]) -> None:
         """Rebuilds the state of a :meth:`replay_state` on a task with the same arguments."""
 
 class VecTask:
@@ -106,6 +122,7 @@ class VecTask:
         scenario: ScenarioInput | None = None,
         *,
         seeds: list[int],
+        suite: str | None = None,
         preset: str | None = None,
         control_rate_hz: float | None = None,
         config: str | None = None,
@@ -161,6 +178,10 @@ class VecTask:
     @property
     def observation_scales(self) -> list[float]: ...
     @property
+    def observation_lows(self) -> list[float]: ...
+    @property
+    def observation_highs(self) -> list[float]: ...
+    @property
     def observation_size(self) -> int: ...
     @property
     def action_size(self) -> int: ...
@@ -172,14 +193,31 @@ class VecTask:
 
 def controller_names() -> list[str]: ...
 
+class Command:
+    """A physical command: pump solenoid current [mA], flow-control valve openings 0…1."""
+
+    def __init__(self, pump_current_ma: float, valve_a: float = 0.0, valve_b: float = 0.0) -> None: ...
+    @property
+    def pump_current_ma(self) -> float: ...
+    @property
+    def valve_a(self) -> float: ...
+    @property
+    def valve_b(self) -> float: ...
+
 class Controller:
-    """A classical controller acting on a Task's observation layout."""
+    """A controller of the leaderboard reading a Task's sensors (``policy:<dir>`` included)."""
 
     def __init__(self, spec: str, task: Task, config: str | None = None) -> None: ...
     def reset(self) -> None: ...
-    def act(self, observation: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]: ...
+    def act(self) -> Command:
+        """The command for the task's current period, from its measurement and reference."""
     @property
     def name(self) -> str: ...
     @property
     def config(self) -> str: ...
     def diagnostics(self) -> dict[str, float]: ...
+
+def bench_run(
+    scenario: ScenarioInput, controller: str, seed: int, *, suite: str | None = None
+) -> dict[str, Any]:
+    """One benchmark cell: ``{"result": run entry of a results file, "trace": {column: array}}``."""

@@ -1,13 +1,18 @@
-"""The thesis' classical controllers in a gymnasium loop.
+"""The leaderboard's controllers in a gymnasium loop.
 
-``valveless.controllers.make(spec, env=None, **config)`` returns a controller with ``reset()``
-and ``act(observation) -> action`` for ``valveless/SingleRod-v0``: the Rust controllers of
-``valveless-controllers`` (the same code the benchmark ranks and the deployed loop runs), fed
-from the observation, which carries position, reference, pressures and shaft speed.
+``valveless.controllers.make(spec, env=None, **config)`` returns a controller wired to a
+``valveless/SingleRod-v0`` environment: the Rust controllers of ``valveless-controllers`` (the
+same code the benchmark ranks and the deployed loop runs), learned policies (``policy:<dir>``)
+included. Like an installed controller it reads the environment's sensors — the measurement,
+the reference and its preview at full precision, as ``valveless bench`` feeds them — not the
+normalized float32 observation, and answers with a :class:`valveless.Command` (pump current in
+mA and both valve openings) that ``env.step`` applies as is. So stepping a controller from
+Python gives bitwise the commands and the metrics of the benchmark for the same scenario and
+seed (``tests/python/test_controller_parity.py``).
 
 Controllers: ``p`` (Ch. 5), ``pd`` (§7.3), ``sp`` (Ch. 3), ``adaptive`` (§7.2), ``hybrid``
 (§7.4), inner loops ``vl`` (§4.4) and ``vl-pump`` (§4.5), composed with ``+`` (e.g.
-``"adaptive+vl"``; valve commands reach the plant only when the env has ``valve_actions=True``).
+``"adaptive+vl"``), and ``policy:<dir>`` (an exported policy, ``python -m valveless.train``).
 ``config`` are the controller's options (for a composite, one dict per part:
 ``make("adaptive+vl", env, adaptive={"error_pole": 0.85})``).
 
@@ -15,12 +20,17 @@ Example::
 
     import gymnasium, valveless
     from valveless import controllers
-    env = gymnasium.make("valveless/SingleRod-v0", scenario="motor-speed-step")
-    controller = controllers.make("adaptive", env)
-    obs, info = env.reset(seed=0)
+    env = gymnasium.make("valveless/SingleRod-v0", scenario="step", suite="thesis-v1")
+    controller = controllers.make("hybrid+vl", env)
+    obs, info = env.reset(seed=1)
     controller.reset()
-    for _ in range(500):
+    done = False
+    while not done:
         obs, reward, terminated, truncated, info = env.step(controller.act(obs))
+        done = terminated or truncated
+
+``env.unwrapped.action_of(command)`` gives the action-space equivalent of a command (for
+behaviour cloning or residual policies).
 """
 
 from __future__ import annotations
@@ -29,29 +39,31 @@ import json
 from typing import Any
 
 import gymnasium
-import numpy as np
 
 from valveless import _core
 
-__all__ = ["ClassicalController", "make", "names"]
+__all__ = ["Controller", "make", "names"]
 
 
 def names() -> list[str]:
-    """The registered controller names (compose them with ``+``)."""
+    """The registered controller names (compose them with ``+``; policies are ``policy:<dir>``)."""
     return list(_core.controller_names())
 
 
-class ClassicalController:
-    """A classical controller acting on a ``SingleRod-v0`` observation."""
+class Controller:
+    """A controller of the leaderboard wired to one ``SingleRod-v0`` environment."""
 
-    def __init__(self, spec: str, env: gymnasium.Env | None = None, config: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, spec: str, env: gymnasium.Env | None = None, config: dict[str, Any] | None = None
+    ) -> None:
         if env is None:
             env = gymnasium.make("valveless/SingleRod-v0")
         core = getattr(env.unwrapped, "_core", None)
         if not isinstance(core, _core.Task):
-            raise TypeError(f"env must be a valveless SingleRod environment, got {type(env.unwrapped).__name__}")
+            raise TypeError(
+                f"env must be a valveless SingleRod environment, got {type(env.unwrapped).__name__}"
+            )
         self._controller = _core.Controller(spec, core, json.dumps(config) if config else None)
-        self.action_space = env.action_space
 
     @property
     def name(self) -> str:
@@ -67,17 +79,19 @@ class ClassicalController:
         """Forgets the internal state (call with ``env.reset``)."""
         self._controller.reset()
 
-    def act(self, observation: np.ndarray) -> np.ndarray:
-        """The action for ``observation`` (float32 array in the env's action space)."""
-        return self._controller.act(np.ascontiguousarray(observation, dtype=np.float32))
+    def act(self, observation: Any = None) -> _core.Command:
+        """The command for the env's current period. ``observation`` is accepted so that the
+        controller drops into an agent loop, but not read: the controller reads the env's
+        sensors at full precision."""
+        return self._controller.act()
 
     def diagnostics(self) -> dict[str, float]:
         """Internal terms of the last ``act`` (estimates, dead-zone state, …)."""
         return dict(self._controller.diagnostics())
 
 
-def make(spec: str, env: gymnasium.Env | None = None, **config: Any) -> ClassicalController:
-    """A controller ``spec`` (e.g. ``"adaptive+vl"``) for ``env`` (default: a fresh default
-    ``valveless/SingleRod-v0``), configured by ``config``; unknown names or options raise
-    ``ValueError`` naming them."""
-    return ClassicalController(spec, env, config or None)
+def make(spec: str, env: gymnasium.Env | None = None, **config: Any) -> Controller:
+    """A controller ``spec`` (e.g. ``"adaptive+vl"``, ``"policy:policies/sac"``) for ``env``
+    (default: a fresh default ``valveless/SingleRod-v0``), configured by ``config``; unknown
+    names or options raise ``ValueError`` naming them."""
+    return Controller(spec, env, config or None)

@@ -30,6 +30,7 @@ from valveless._core import InvalidInputError
 #: Keyword arguments of the environments and their defaults (the ``env_config`` keys).
 DEFAULT_OPTIONS: dict[str, Any] = {
     "scenario": "randomized",
+    "suite": None,
     "preset": None,
     "control_rate_hz": None,
     "preview_steps": 5,
@@ -39,10 +40,6 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "reward_weights": None,
     "terminate_on_safety_event": True,
 }
-
-#: Periods of an episode of the default scenario (``randomized``: 40 s at 50 Hz), the
-#: ``max_episode_steps`` of the registration.
-DEFAULT_MAX_EPISODE_STEPS = 2000
 
 #: How many past states :meth:`SingleRodEnv.render` draws in the pressure plane (5 s at 50 Hz).
 RENDER_TRAIL_LENGTH = 250
@@ -92,7 +89,7 @@ def _check_bool(name: str, value: Any) -> bool:
 
 def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
     """Checks the environment options and turns them into :class:`valveless._core.Task` /
-    :class:`valveless._core.VecTask` keyword arguments (``scenario``, ``preset``,
+    :class:`valveless._core.VecTask` keyword arguments (``scenario``, ``suite``, ``preset``,
     ``control_rate_hz``, ``config`` as JSON). Errors name the offending option."""
     unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
     if unknown:
@@ -108,6 +105,11 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
             "scenario must be a built-in name, a path to a scenario .toml file or a dict, "
             f"not {type(scenario).__name__}"
         )
+    suite = o["suite"]
+    if isinstance(suite, os.PathLike):
+        suite = os.fspath(suite)
+    if suite is not None and not isinstance(suite, str):
+        raise TypeError(f"suite must be a suite name, a path to a suite file or None, not {type(suite).__name__}")
     preset = o["preset"]
     if preset is not None and not isinstance(preset, str):
         raise TypeError(f"preset must be a preset name or None, not {type(preset).__name__}")
@@ -142,60 +144,36 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
     }
     return {
         "scenario": scenario,
+        "suite": suite,
         "preset": preset,
         "control_rate_hz": rate,
         "config": json.dumps(config, allow_nan=False),
     }
 
 
-def _physical_range(name: str, nominal: Mapping[str, Any]) -> tuple[float, float] | None:
-    """Generous limits of the physical value behind an observation entry (the Observation
-    Space table of :class:`SingleRodEnv`); None for an entry this table does not know."""
-    stroke = nominal["cylinder"]["stroke_m"]
-    relief = nominal["valves"]["relief_pressure_pa"]
-    speed = nominal["pump"]["shaft_speed_rpm"]
-    if name in ("position", "reference") or name.startswith("reference_preview_"):
-        return (-0.5 * stroke, 1.5 * stroke)
-    if name == "reference_velocity":
-        return (-10.0, 10.0)
-    if name == "error":
-        return (-1.5 * stroke, 1.5 * stroke)
-    if name in ("pressure_a", "pressure_b"):
-        return (-relief, 4.0 * relief)
-    if name == "shaft_speed":
-        return (-speed, 4.0 * speed)
-    if name.startswith("previous_") and name.endswith("_action"):
-        return (-1.0, 1.0)
-    return None
-
-
-#: Bound of a normalized observation entry that :func:`_physical_range` does not know.
-FALLBACK_BOUND = 1e3
-
-
 def observation_space(core: _core.Task | _core.VecTask) -> spaces.Box:
-    """The float32 Box of one observation: finite bounds that every physically possible value
-    lies inside (Observation Space table of :class:`SingleRodEnv`), normalized like the
-    observation."""
-    nominal = (core.episode() if isinstance(core, _core.Task) else core.episode(0))["nominal"]
-    low, high = [], []
-    for name, offset, scale in zip(
-        core.observation_names, core.observation_offsets, core.observation_scales, strict=True
-    ):
-        limits = _physical_range(name, nominal)
-        if limits is None:
-            low.append(-FALLBACK_BOUND)
-            high.append(FALLBACK_BOUND)
-        else:
-            a, b = ((x - offset) / scale for x in limits)
-            low.append(min(a, b))
-            high.append(max(a, b))
-    return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+    """The float32 Box of one observation: the normalized generous physical limits of each entry
+    (the layout table of ``env/src/observation.rs``)."""
+    return spaces.Box(
+        np.array(core.observation_lows, np.float32),
+        np.array(core.observation_highs, np.float32),
+        dtype=np.float32,
+    )
 
 
 def action_space(action_size: int) -> spaces.Box:
     """Box(−1, 1) of the pump command (and the two valve commands)."""
     return spaces.Box(-1.0, 1.0, shape=(action_size,), dtype=np.float32)
+
+
+def check_seed(seed: Any) -> int | None:
+    """A ``reset(seed=...)`` as the Rust episode seed (``None`` stays ``None``): a non-negative
+    integer, taken modulo 2⁶⁴; the episode is the benchmark's episode of that seed."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed) % 2**64
 
 
 def random_seed() -> int:
@@ -246,63 +224,67 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     ## Observation Space
 
-    ``Box(low, high, (7 + P + A,), float32)`` with ``P = preview_steps`` and ``A`` the action
+    ``Box(low, high, (8 + P + A,), float32)`` with ``P = preview_steps`` and ``A`` the action
     size. Each entry is ``(value − offset)/scale`` of a measured or reference quantity (SI unit
-    below); the layout is data: ``observation_names``, ``observation_units``,
-    ``observation_offsets`` and ``observation_scales`` of ``env.unwrapped``. ``L`` is the
-    stroke, ``P_relief`` the relief pressure and ``n_0`` the nominal shaft speed of the preset;
-    the bounds are the normalized generous physical limits (numbers for the ``testbed``:
-    L = 0.508 m, P_relief = 1500 psi, n_0 = 1000 rpm).
+    below) with fixed scales, so a physical state reads the same in every scenario and preset.
+    The layout is one table in Rust (``env/src/observation.rs``, version
+    ``env.unwrapped.observation_layout_version``), shared with the policy controller that runs a
+    trained policy in the benchmark; as data: ``observation_names``, ``observation_units``,
+    ``observation_offsets`` and ``observation_scales`` of ``env.unwrapped``. The bounds are the
+    normalized generous physical limits.
 
-    | Index | Name | Unit | Value | Offset | Scale | Physical limits | Bounds (testbed) |
-    |---|---|---|---|---|---|---|---|
-    | 0 | position | m | measured rod position x (0 = retracted) | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
-    | 1 | reference | m | desired position x_d now | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
-    | 2…1+P | reference_preview_{k} | m | x_d ``k·preview_stride`` periods ahead, k = 1…P | L/2 | L/2 | [−L/2, 3L/2] | [-2, 2] |
-    | 2+P | reference_velocity | m/s | desired velocity now | 0 | 0.5 m/s | [−10, 10] m/s | [-20, 20] |
-    | 3+P | error | m | x_d − x (measured) | 0 | 0.05 m | [−3L/2, 3L/2] | [-15.24, 15.24] |
-    | 4+P | pressure_a | Pa | measured cap-side line pressure p_a (gauge) | 0 | P_relief | [−P_relief, 4·P_relief] | [-1, 4] |
-    | 5+P | pressure_b | Pa | measured rod-side line pressure p_b (gauge) | 0 | P_relief | [−P_relief, 4·P_relief] | [-1, 4] |
-    | 6+P | shaft_speed | rpm | measured pump shaft speed | 0 | n_0 | [−n_0, 4·n_0] | [-1, 4] |
-    | 7+P | previous_pump_action | 1 | pump action of the last step (clipped) | 0 | 1 | [−1, 1] | [-1, 1] |
-    | 8+P | previous_valve_a_action | 1 | valve a action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] | [-1, 1] |
-    | 9+P | previous_valve_b_action | 1 | valve b action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] | [-1, 1] |
+    | Index | Name | Unit | Value | Offset | Scale | Physical limits |
+    |---|---|---|---|---|---|---|
+    | 0 | position | m | measured rod position x (0 = retracted) | 0.25 | 0.25 | [−1, 2] |
+    | 1 | reference | m | desired position x_d now | 0.25 | 0.25 | [−1, 2] |
+    | 2…1+P | reference_preview_{k} | m | x_d ``k·preview_stride`` periods ahead, k = 1…P | 0.25 | 0.25 | [−1, 2] |
+    | 2+P | reference_velocity | m/s | desired velocity now | 0 | 0.5 | [−10, 10] |
+    | 3+P | error | m | x_d − x (measured) | 0 | 0.02 | [−3, 3] |
+    | 4+P | error_integral | m·s | leaky integral of the error, time constant 2 s | 0 | 0.005 | [−30, 30] |
+    | 5+P | pressure_a | Pa | measured cap-side line pressure p_a (gauge) | 0 | 1e7 | [−1e6, 1e8] |
+    | 6+P | pressure_b | Pa | measured rod-side line pressure p_b (gauge) | 0 | 1e7 | [−1e6, 1e8] |
+    | 7+P | shaft_speed | rpm | measured pump shaft speed | 0 | 1000 | [−1e4, 1e4] |
+    | 8+P | previous_pump_action | 1 | pump action of the last step (clipped) | 0 | 1 | [−1, 1] |
+    | 9+P | previous_valve_a_action | 1 | valve a action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] |
+    | 10+P | previous_valve_b_action | 1 | valve b action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] |
 
     Position, pressures and speed are what the sensors report (noise, low-pass, quantization and
-    transport delay of the episode), so a classical controller can run on the de-normalized
-    observation. The true state is in ``info``.
+    transport delay of the episode); the true state is in ``info``.
 
     ## Rewards
 
-    Minus a cost per period, each term bounded to [0, 1] before its weight
-    (``reward_weights``, keys and defaults below; ``info["reward_terms"]`` reports the weighted
-    terms of the last step):
+    Minus a cost per period, each term weighted (``reward_weights``, keys and defaults below;
+    ``info["reward_terms"]`` reports the weighted terms of the last step):
 
-    ``r = −(tracking·min((e/error_scale_m)², 1) + effort·a² + rate·min((Δa/2)², 1)
+    ``r = −(tracking·ln(1 + |e|/error_scale_m) + effort·a² + rate·|Δi|/i_max
     + oscillation·min(Δp_pp/1 MPa, 1) + energy·min(E_pump/(power_scale_w·dt), 1) + safety)``
 
-    with e = x_d − x (true position), a the pump action, Δa its change, Δp_pp the largest
-    peak-to-peak line pressure inside the period (limit cycles run at 12–42 Hz, above the
-    sampling rate) and E_pump the pump energy delivered in the period.
+    with e = x_d − x (true position), a the pump action, Δi the change of the commanded pump
+    current (the total variation that the benchmark's smoothness criterion charges; on the
+    current, since through the dead-zone inverse a tiny action crossing zero jumps it by
+    ±630 mA), Δp_pp the largest peak-to-peak line
+    pressure inside the period (limit cycles run at 12–42 Hz, above the sampling rate) and
+    E_pump the pump energy delivered in the period. The logarithm is sharp at zero and keeps a
+    gradient at large errors.
 
     | Key | Default | Meaning |
     |---|---|---|
-    | tracking | 1.0 | weight of the squared normalized tracking error |
+    | tracking | 1.0 | weight of the logarithmic tracking error |
     | error_scale_m | 0.01 | error scale [m] |
     | effort | 0.01 | weight of the squared pump action |
-    | rate | 0.05 | weight of the squared pump action change |
-    | oscillation | 0.1 | weight of the in-period pressure oscillation |
+    | rate | 1.0 | weight of the pump current's change \|Δi\|/i_max |
+    | oscillation | 0.5 | weight of the in-period pressure oscillation |
     | energy | 0.01 | weight of the pump energy |
     | power_scale_w | 1000.0 | power scale of the energy term [W] |
-    | safety_penalty_per_step | 2.0 | on a safety event: penalty × (remaining periods + 1), more than any return the rest of the episode could bring |
+    | safety_penalty_per_step | 7.0 | on a safety event: penalty × (remaining periods + 1), more than the rest of the episode could cost |
 
     ## Starting State
 
     The rod rests at the scenario's initial position (0.25 m for ``randomized``), pump at zero
     displacement, line pressures at the static force balance (one line at charge pressure, the
     other carrying the load). The episode's true parameters, reference and sensor noise are
-    drawn from the scenario with the episode seed: ``reset(seed=s)`` derives it from
-    ``np_random`` (same seed → bitwise identical episode), ``reset()`` draws the next episode of
+    drawn from the scenario with the episode seed: ``reset(seed=s)`` runs the episode that
+    ``valveless bench`` runs for seed ``s`` (bitwise), ``reset()`` draws the next episode of
     the current seed stream.
 
     ## Episode End
@@ -312,9 +294,9 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
       (the default); the last reward carries the safety penalty. ``info["safety_events"]``
       tells which.
     - Truncation: the scenario's duration is reached (``randomized``: 40 s = 2000 periods at
-      50 Hz, the registration's ``max_episode_steps``). With another scenario or control rate,
-      pass ``max_episode_steps=`` to ``gymnasium.make`` (or None) so that its ``TimeLimit``
-      matches ``env.unwrapped.max_episode_steps``.
+      50 Hz; ``env.unwrapped.max_episode_steps``). The environment truncates by itself, so the
+      registration sets no ``max_episode_steps`` (a fixed ``TimeLimit`` would cut a longer
+      scenario short).
 
     ## Arguments
 
@@ -323,7 +305,11 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     (RLlib style).
 
     - ``scenario="randomized"``: a built-in name (``valveless.scenario_names()``), a path to
-      a scenario ``.toml`` (format: ``env/src/scenario.rs``) or a dict of the same content.
+      a scenario ``.toml`` (format: ``env/src/scenario.rs``) or a dict of the same content;
+      with ``suite``, the name of one of the suite's scenarios.
+    - ``suite=None``: a benchmark suite (``"thesis-v1"``, ``"robustness-v1"`` or a suite
+      file): ``scenario="step", suite="thesis-v1"`` is the suite's ``step`` exactly as
+      ``valveless bench`` runs it (not the built-in scenario of a similar name).
     - ``preset=None``: a built-in plant preset (``testbed``, ``ch3``, ``backhoe``) replacing the
       scenario's; the scenario is checked again against it.
     - ``control_rate_hz=None``: replaces the scenario's control rate.
@@ -352,7 +338,9 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    - v0: initial release (observation layout as above; reward of ``env/src/task.rs``).
+    - v0: observation layout version 2 (fixed physical scales, error integral), the reward
+      above, ``reset(seed=s)`` = the benchmark's episode ``s``, and ``step`` accepting a
+      ``valveless.Command``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -362,6 +350,7 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         env_config: Mapping[str, Any] | None = None,
         *,
         scenario: str | os.PathLike[str] | Mapping[str, Any] = "randomized",
+        suite: str | os.PathLike[str] | None = None,
         preset: str | None = None,
         control_rate_hz: float | None = None,
         preview_steps: int = 5,
@@ -374,6 +363,7 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> None:
         given = {
             "scenario": scenario,
+            "suite": suite,
             "preset": preset,
             "control_rate_hz": control_rate_hz,
             "preview_steps": preview_steps,
@@ -408,8 +398,7 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         reject_options(options)
-        episode_seed = int(self.np_random.integers(2**63)) if seed is not None else None
-        self._core.reset(episode_seed)
+        self._core.reset(check_seed(seed))
         info = self._core.info()
         if self.render_mode is not None:
             self._trail.clear()
@@ -417,6 +406,14 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return self._core.observe(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One control period with ``action`` (an array in the action space), or with a
+        :class:`valveless.Command` applied as is: what a controller of
+        :mod:`valveless.controllers` answers, valves included."""
+        if isinstance(action, _core.Command):
+            obs, reward, terminated, truncated, info = self._core.transition_command(action)
+            if self.render_mode is not None:
+                self._remember(info)
+            return obs, reward, terminated, truncated, info
         a = np.asarray(action, dtype=np.float32)
         if a.shape != self._action_shape:
             raise InvalidInputError(
@@ -476,6 +473,16 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     def observation_scales(self) -> list[float]:
         """observation = (value − offset)/scale."""
         return self._core.observation_scales
+
+    @property
+    def observation_layout_version(self) -> int:
+        """Version of the observation layout (a policy records the one it was trained on)."""
+        return _core.OBSERVATION_LAYOUT_VERSION
+
+    def action_of(self, command: _core.Command) -> np.ndarray:
+        """The action (float32, clipped) that asks for ``command`` under this env's action
+        mapping; valve openings are dropped without ``valve_actions``."""
+        return self._core.action_of(command)
 
     @property
     def max_episode_steps(self) -> int:

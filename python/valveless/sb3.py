@@ -163,6 +163,10 @@ class VecEnv(_SB3VecEnv):
       gymnasium's do.
     - ``num_threads=0``: threads that step the batch (0 = one per core; results are
       identical for any count). Build the environment inside the process that steps it.
+    - ``step_infos=False``: with True, ``infos[i]`` of every step holds environment i's info
+      (true state, ``energy``, ``reward_terms``, ``safety_events``; e.g. to log the tracking
+      error ``reference_position_m − position_m`` during training); without, only the steps
+      that end an episode carry one (SB3's convention, and faster).
     - ``render_mode=None``: or ``"rgb_array"``: ``render()`` tiles the frames of
       ``SingleRodEnv.render`` (cylinder and pressure plane) of all environments, and
       ``get_images()`` returns them one by one. Rendering reads the batch's info every step.
@@ -178,20 +182,24 @@ class VecEnv(_SB3VecEnv):
         *,
         seed: int | None = None,
         num_threads: int = 0,
+        step_infos: bool = False,
         render_mode: str | None = None,
         **env_kwargs: Any,
     ) -> None:
+        if not isinstance(step_infos, bool):
+            raise ValueError(f"step_infos must be True or False, got {step_infos!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
                 f"render_mode must be None or one of {list(RENDER_MODES)}, got {render_mode!r}"
             )
         self._render_mode = render_mode
+        self._step_infos = step_infos
         self._batch = SingleRodVectorEnv(
             num_envs,
             env_config,
             autoreset_mode=AutoresetMode.SAME_STEP,
             num_threads=num_threads,
-            include_info=render_mode is not None,
+            include_info=render_mode is not None or step_infos,
             **env_kwargs,
         )
         self._control_period_s = 1.0 / self._batch.episode(0)["control_rate_hz"]
@@ -255,7 +263,10 @@ class VecEnv(_SB3VecEnv):
         actions, self._actions = self._actions, None
         obs, rewards, terminated, truncated, batch_info = self._batch.step(actions)
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if self._step_infos:
+            infos = [_env_info(batch_info, i) for i in range(self.num_envs)]
+        else:
+            infos = [{} for _ in range(self.num_envs)]
         if dones.any():
             final_obs = batch_info["final_obs"]
             for i in np.flatnonzero(dones):
@@ -372,6 +383,20 @@ class VecEnv(_SB3VecEnv):
             relief_pressure_pa=params["valves"]["relief_pressure_pa"],
             trail=list(self._trails[index]),
         )
+
+
+def _env_info(batch_info: Mapping[str, Any], index: int) -> dict[str, Any]:
+    """Environment ``index``'s entries of a gymnasium vector info (masks and final entries left
+    out), as Python scalars and dicts."""
+    out: dict[str, Any] = {}
+    for key, value in batch_info.items():
+        if key.startswith("_") or key in ("final_obs", "final_info"):
+            continue
+        if isinstance(value, Mapping):
+            out[key] = _env_info(value, index)
+        else:
+            out[key] = value[index].item()
+    return out
 
 
 #: The info entries a frame needs.

@@ -15,7 +15,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -23,6 +22,7 @@ from valveless import _core
 from valveless._core import InvalidInputError
 from valveless.envs import (
     action_space,
+    check_seed,
     core_arguments,
     observation_space,
     random_seed,
@@ -33,9 +33,9 @@ from valveless.envs import (
 
 def episode_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> list[int] | None:
     """Rust episode seeds for ``reset(seed=...)``, the same as ``num_envs`` single environments
-    would derive: environment i gets ``seed + i`` (gymnasium's rule) or ``seed[i]``, and its Rust
-    seed is drawn from ``np_random`` of that seed, as :meth:`SingleRodEnv.reset` does. ``None``
-    (or a list of only ``None``) continues every environment's seed stream."""
+    would take: environment i gets ``seed + i`` (gymnasium's rule) or ``seed[i]``, the
+    benchmark's episode of that seed, as :meth:`SingleRodEnv.reset` does. ``None`` (or a list of
+    only ``None``) continues every environment's seed stream."""
     if seed is None:
         return None
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
@@ -53,7 +53,7 @@ def episode_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> lis
             "invalid input `seed`: a seed list must give a seed for every environment or none "
             "(the batch resets all environments together)"
         )
-    return [int(seeding.np_random(int(s))[0].integers(2**63)) for s in seeds]  # type: ignore[arg-type]
+    return [check_seed(s) for s in seeds]  # type: ignore[misc]
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -89,8 +89,7 @@ class SingleRodVectorEnv(VectorEnv):
       ``os.fork()``: a forked child has no worker threads, and ``step`` then raises
       ``RuntimeError`` rather than hang);
     - ``include_info=True``: ``False`` returns empty infos (faster for large batches);
-    - ``max_episode_steps=None``: ``gymnasium.make_vec`` passes the registration's 2000. The
-      batch truncates episodes at the scenario's duration
+    - ``max_episode_steps=None``: the batch truncates episodes at the scenario's duration
       (``max_episode_steps`` attribute); a smaller limit is an error, since the Rust batch
       cannot cut episodes short.
 
@@ -109,6 +108,7 @@ class SingleRodVectorEnv(VectorEnv):
         env_config: Mapping[str, Any] | None = None,
         *,
         scenario: str | os.PathLike[str] | Mapping[str, Any] = "randomized",
+        suite: str | os.PathLike[str] | None = None,
         preset: str | None = None,
         control_rate_hz: float | None = None,
         preview_steps: int = 5,
@@ -134,6 +134,7 @@ class SingleRodVectorEnv(VectorEnv):
             )
         given = {
             "scenario": scenario,
+            "suite": suite,
             "preset": preset,
             "control_rate_hz": control_rate_hz,
             "preview_steps": preview_steps,

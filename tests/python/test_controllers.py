@@ -1,48 +1,80 @@
-"""Classical controllers from Python: valveless.controllers.make."""
+"""Controllers from Python: valveless.controllers.make, stepped in a gymnasium loop, give the
+benchmark's commands and episodes bitwise."""
 
 import gymnasium
 import numpy as np
 import pytest
 
-import valveless  # noqa: F401  (registers the env)
-from valveless import controllers
+import valveless
+from valveless import _core, controllers
+
+#: Every controller the leaderboard ranks, plus the inner loops alone and composed otherwise.
+SPECS = [
+    "p", "pd", "sp", "adaptive", "hybrid",
+    "p+vl", "pd+vl", "sp+vl", "adaptive+vl", "hybrid+vl",
+    "vl", "vl-pump", "pd+vl-pump",
+]
 
 
-def test_every_registered_controller_runs_in_a_gymnasium_loop():
-    env = gymnasium.make("valveless/SingleRod-v0", scenario="motor-speed-step", valve_actions=True)
-    for spec in ["p", "pd", "sp", "adaptive", "hybrid", "p+vl", "adaptive+vl"]:
-        if spec.split("+")[0] not in controllers.names():
-            continue
-        c = controllers.make(spec, env)
-        obs, _ = env.reset(seed=1)
-        c.reset()
-        for _ in range(100):
-            action = c.act(obs)
-            assert env.action_space.contains(action), (spec, action)
-            obs, _, terminated, truncated, _ = env.step(action)
-            assert not terminated, spec
-        assert c.name == spec
+def python_episode(spec, scenario, seed, suite="thesis-v1"):
+    """Runs `spec` on the suite scenario through gymnasium to the end, as the benchmark does
+    (a safety event fails a benchmark run but does not stop it); returns commands and true
+    states."""
+    env = gymnasium.make(
+        "valveless/SingleRod-v0", scenario=scenario, suite=suite, terminate_on_safety_event=False
+    )
+    c = controllers.make(spec, env)
+    obs, info = env.reset(seed=seed)
+    c.reset()
+    commands, positions, references = [], [], []
+    while True:
+        command = c.act(obs)
+        commands.append((command.pump_current_ma, command.valve_a, command.valve_b))
+        obs, _, terminated, truncated, info = env.step(command)
+        positions.append(info["position_m"])
+        references.append(info["reference_position_m"])
+        if terminated or truncated:
+            break
+    return np.array(commands), np.array(positions), np.array(references), info
 
 
-def test_adaptive_tracks_better_than_p_through_the_observation():
-    # The observation carries what the controllers need: tracking through it must work.
-    env = gymnasium.make("valveless/SingleRod-v0", scenario="motor-speed-step")
+@pytest.mark.parametrize("spec", SPECS)
+def test_python_loop_gives_the_benchmark_commands_and_metrics_bitwise(spec):
+    for scenario, seed in [("two-sine-143kg", 3), ("step", 1)]:
+        commands, positions, references, info = python_episode(spec, scenario, seed)
+        bench = _core.bench_run(scenario, spec, seed, suite="thesis-v1")
+        trace = bench["trace"]
+        expected = np.stack([trace["pump_current_ma"], trace["valve_a"], trace["valve_b"]], axis=1)
+        assert commands.shape == expected.shape, (spec, scenario)
+        np.testing.assert_array_equal(commands, expected, err_msg=f"{spec} on {scenario}")
+        np.testing.assert_array_equal(positions, trace["position_m"], err_msg=spec)
+        metrics = bench["result"]["metrics"]
+        assert info["energy"]["pump_delivered_j"] == metrics["pump_energy_j"], spec
+        rms = float(np.sqrt(np.mean(np.square(references - positions))))
+        assert rms == pytest.approx(metrics["rms_error_m"], rel=1e-12), spec
 
+
+def test_adaptive_tracks_better_than_p():
     def rms(spec):
-        c = controllers.make(spec, env)
-        obs, _ = env.reset(seed=2)
-        c.reset()
-        names = env.unwrapped.observation_names
-        i = names.index("error")
-        errors = []
-        for _ in range(1500):
-            obs, _, terminated, truncated, _ = env.step(c.act(obs))
-            errors.append(float(obs[i]))
-            if terminated or truncated:
-                break
-        return float(np.sqrt(np.mean(np.square(errors))))
+        _, positions, references, _ = python_episode(spec, "two-sine-82kg", 2)
+        return float(np.sqrt(np.mean(np.square(references - positions))))
 
     assert rms("adaptive") < 0.6 * rms("p")
+
+
+def test_valve_commands_reach_the_plant_without_valve_actions():
+    env = gymnasium.make("valveless/SingleRod-v0", scenario="critical-mass-68kg", suite="thesis-v1")
+    assert env.action_space.shape == (1,)
+    c = controllers.make("p+vl", env)
+    obs, _ = env.reset(seed=0)
+    opened = 0.0
+    for _ in range(300):
+        command = c.act(obs)
+        obs, _, terminated, truncated, info = env.step(command)
+        opened = max(opened, info["valve_opening_a"], info["valve_opening_b"])
+    assert opened > 0.0, "vl opened a flow-control valve"
+    action = env.unwrapped.action_of(valveless.Command(900.0, 0.5, 0.5))
+    assert action.shape == (1,) and action[0] == pytest.approx(0.5)
 
 
 def test_configuration_and_diagnostics():
@@ -63,12 +95,8 @@ def test_bad_input_names_the_problem():
         controllers.make("pid", env)
     with pytest.raises(ValueError, match="gain"):
         controllers.make("p", env, gain=1.0)
-    c = controllers.make("p", env)
-    with pytest.raises(ValueError, match="entries"):
-        c.act(np.zeros(3, dtype=np.float32))
-    obs, _ = env.reset(seed=0)
-    obs[0] = np.nan
-    with pytest.raises(ValueError, match="finite"):
-        c.act(obs)
     with pytest.raises(TypeError):
         controllers.make("p", gymnasium.make("CartPole-v1"))
+    with pytest.raises(valveless.InvalidInputError, match="finite"):
+        env.reset(seed=0)
+        env.step(valveless.Command(float("nan")))

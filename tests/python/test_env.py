@@ -76,11 +76,21 @@ def _wrappers(env):
         env = env.env
 
 
-def test_registration_names_both_entry_points_and_the_default_episode_length():
+def test_registration_names_both_entry_points_and_leaves_the_episode_length_to_the_scenario():
     spec = gymnasium.spec(valveless.ENV_ID)
     assert spec.entry_point == "valveless.envs:SingleRodEnv"
     assert spec.vector_entry_point == "valveless.vector:SingleRodVectorEnv"
-    assert spec.max_episode_steps == Task("randomized").max_episode_steps == 2000
+    assert spec.max_episode_steps is None
+    env = gymnasium.make(
+        valveless.ENV_ID, scenario="two-sine-143kg", suite="thesis-v1", terminate_on_safety_event=False
+    )
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        *_, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+        assert not terminated
+        steps += 1
+    assert steps == env.unwrapped.max_episode_steps == 3000, "the suite's 60 s at 50 Hz"
 
 
 def test_step_returns_python_types_and_float32_observations():
@@ -168,18 +178,20 @@ def _doc_table(section):
 
 
 def _doc_layout(preview_steps, valve_actions):
-    names, units, bounds = [], [], []
-    for _, name, unit, _, _, _, _, bound in _doc_table("Observation Space"):
+    names, units, scales, bounds = [], [], [], []
+    for _, name, unit, _, offset, scale, limits in _doc_table("Observation Space"):
         if "valve" in name and not valve_actions:
             continue
-        low, high = (float(x) for x in bound.strip("[]").split(","))
+        offset, scale = float(offset), float(scale)
+        low, high = ((float(x) - offset) / scale for x in limits.strip("[]").replace("−", "-").split(","))
         expanded = (
             [name.format(k=k) for k in range(1, preview_steps + 1)] if "{k}" in name else [name]
         )
         names += expanded
         units += [unit] * len(expanded)
+        scales += [(offset, scale)] * len(expanded)
         bounds += [(low, high)] * len(expanded)
-    return names, units, bounds
+    return names, units, scales, bounds
 
 
 @pytest.mark.parametrize("preview_steps, valve_actions", [(5, False), (2, True), (0, False)])
@@ -188,13 +200,30 @@ def test_observation_layout_matches_the_rust_layout_and_the_docstring(preview_st
     core = Task(config=f'{{"preview_steps": {preview_steps}, "valve_actions": {str(valve_actions).lower()}}}')
     assert env.observation_names == core.observation_names
     assert env.observation_units == core.observation_units
-    names, units, bounds = _doc_layout(preview_steps, valve_actions)
+    names, units, scales, bounds = _doc_layout(preview_steps, valve_actions)
     assert env.observation_names == names
     assert env.observation_units == units
+    assert list(zip(env.observation_offsets, env.observation_scales)) == scales
     low, high = np.array(bounds, np.float32).T
     np.testing.assert_allclose(env.observation_space.low, low, rtol=1e-6)
     np.testing.assert_allclose(env.observation_space.high, high, rtol=1e-6)
-    assert env.observation_space.shape == (7 + preview_steps + env.action_space.shape[0],)
+    assert env.observation_space.shape == (8 + preview_steps + env.action_space.shape[0],)
+
+
+def test_the_observation_scales_are_fixed_not_the_scenarios_nominal_values():
+    # 1200 rpm reads 1.2 whatever the scenario's nominal speed or preset.
+    for scenario in ("randomized", "ch3-step"):  # the testbed and the Ch. 3 cylinder
+        env = SingleRodEnv(scenario=scenario)
+        i = env.observation_names.index("shaft_speed")
+        assert env.observation_scales[i] == 1000.0 and env.observation_offsets[i] == 0.0
+
+
+def test_a_seed_gives_the_benchmarks_episode():
+    env = SingleRodEnv(scenario="randomized")
+    env.reset(seed=4)
+    assert env.episode["seed"] == 4
+    env.reset()
+    assert env.episode["seed"] != 4, "an unseeded reset draws the next episode of the stream"
 
 
 def test_reward_weight_table_lists_the_rust_defaults():
@@ -350,7 +379,8 @@ def test_unknown_reset_options_are_rejected_by_name():
 
 def test_extreme_but_valid_inputs_are_accepted_and_bad_seeds_are_clear_errors():
     env = SingleRodEnv()
-    env.reset(seed=2**100)  # gymnasium seeds may be any non-negative int
+    env.reset(seed=2**100)  # gymnasium seeds may be any non-negative int (taken modulo 2**64)
+    assert env.unwrapped.episode["seed"] == 2**100 % 2**64
     for a in (1e-45, -1e30, 1e30):  # clipped to [-1, 1]
         env.step(np.array([a], np.float32))
     assert env.step(np.array([1.0], np.float32))[4]["reward_terms"]["rate"] == 0.0

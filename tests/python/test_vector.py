@@ -47,7 +47,7 @@ def test_make_vec_returns_the_rust_batched_vector_env():
     assert envs.single_action_space == single.action_space
     assert envs.observation_space.shape == (3, *single.observation_space.shape)
     obs, infos = envs.reset(seed=0)
-    assert obs.shape == (3, 13) and obs.dtype == np.float32
+    assert obs.shape == (3, 14) and obs.dtype == np.float32
     obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
     assert rewards.dtype == np.float64 and rewards.shape == (3,)
     assert terminated.dtype == np.bool_ and truncated.dtype == np.bool_
@@ -208,6 +208,8 @@ def test_bad_actions_and_seeds_raise_value_errors_naming_the_input():
         ({"autoreset_mode": AutoresetMode.DISABLED}, ValueError, "autoreset_mode"),
         ({"preset": "nope"}, valveless.UnknownNameError, "nope"),
         ({"max_episode_steps": 100}, ValueError, "max_episode_steps=100.*2000"),
+        ({"scenario": "step", "suite": "nope-v9"}, valveless.ConfigError, "nope-v9"),
+        ({"scenario": "nope", "suite": "thesis-v1"}, valveless.UnknownNameError, "no scenario `nope`"),
         ({"render_mode": "rgb_array"}, ValueError, "render"),
     ],
 )

@@ -1,0 +1,418 @@
+"""Training learned policies with stable-baselines3 on the Rust vector environment (DESIGN §5).
+
+Run as::
+
+    python -m valveless.train --algo sac --config policies/configs/sac.toml \\
+        --timesteps 300000 --seed 0 --out policies/sac
+
+It trains on ``valveless.sb3.VecEnv`` (all environments in one Rust batch) with the domain
+randomization of the config's training scenario, normalizes observations (and optionally
+rewards) with SB3's ``VecNormalize``, and every ``eval.every_steps`` exports the actor and runs
+it through the Rust benchmark (``policy:<dir>``, the leaderboard's score) on held-out episode
+seeds; the best evaluation is kept as the policy directory ``--out`` (``policy.safetensors``,
+``manifest.json``, see :mod:`valveless.policy`), next to ``config.toml`` (the config as used),
+``curves.json`` and ``curves.svg`` (training return and evaluation score against steps).
+Checkpoints of the SB3 model go to ``--out/checkpoints/``.
+
+The run is reproducible from ``--seed`` with ``--threads 1`` (torch and the batch on one
+thread). Config format: ``policies/configs/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import sys
+import time
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import valveless
+from valveless import _core
+from valveless import policy as policy_export
+
+#: Algorithms this entry point trains.
+ALGORITHMS = ("ppo", "sac", "td3")
+#: Training environment i of run seed S is first seeded with TRAINING_SEED_BASE·(S + 1) + i, far
+#: from the small seeds that benchmark suites and evaluations use.
+TRAINING_SEED_BASE = 1_000_000
+#: Config sections and their keys (anything else is an error naming it).
+ENV_KEYS = {
+    "scenario", "num_envs", "preview_steps", "preview_stride", "pump_action", "valve_actions",
+    "reward_weights", "terminate_on_safety_event",
+}
+SECTIONS = {"name", "env", "normalize", "eval", *ALGORITHMS}
+NORMALIZE_KEYS = {"observation", "reward", "clip_observation", "clip_reward"}
+EVAL_KEYS = {"scenario", "suite", "seeds", "every_steps"}
+POLICY_KEYS = {"net_arch", "activation", "log_std_init"}
+
+
+class ConfigError(ValueError):
+    """A training config that cannot be used, naming the file and the key."""
+
+
+def parse_seeds(text: str | Sequence[int]) -> list[int]:
+    """Seeds as a list: ``[1, 2]``, ``"1,2,5"`` or the inclusive range ``"101..105"``."""
+    if not isinstance(text, str):
+        seeds = [int(s) for s in text]
+    elif ".." in text:
+        first, _, last = text.partition("..")
+        a, b = int(first), int(last)
+        if b < a:
+            raise ValueError(f"seed range {text!r} is empty (the end is before the start)")
+        seeds = list(range(a, b + 1))
+    else:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    if not seeds or any(s < 0 for s in seeds):
+        raise ValueError(f"seeds {text!r}: need at least one seed, all ≥ 0")
+    return seeds
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str, path: Path) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"{path}: unknown key(s) {', '.join(map(repr, unknown))} in {where} "
+            f"(known: {', '.join(sorted(allowed))})"
+        )
+
+
+def load_config(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
+    """Reads a training config, resolving scenario paths against the file's folder."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            config = tomllib.load(f)
+    except FileNotFoundError:
+        raise
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    _check_keys(config, SECTIONS, "the top level", path)
+    if algo not in config:
+        raise ConfigError(f"{path}: no [{algo}] section (the {algo.upper()} hyperparameters)")
+    env = dict(config.get("env", {}))
+    _check_keys(env, ENV_KEYS, "[env]", path)
+    normalize = dict(config.get("normalize", {}))
+    _check_keys(normalize, NORMALIZE_KEYS, "[normalize]", path)
+    evaluation = dict(config.get("eval", {}))
+    _check_keys(evaluation, EVAL_KEYS, "[eval]", path)
+    hyper = dict(config[algo])
+    policy = dict(hyper.pop("policy", {}))
+    _check_keys(policy, POLICY_KEYS, f"[{algo}.policy]", path)
+
+    def resolve(value: str) -> str:
+        candidate = path.parent / value
+        return str(candidate.resolve()) if candidate.exists() else value
+
+    if "scenario" not in env:
+        raise ConfigError(f"{path}: [env] needs scenario = <a scenario file or built-in name>")
+    env["scenario"] = resolve(env["scenario"])
+    evaluation.setdefault("scenario", env["scenario"])
+    if "suite" in evaluation:
+        evaluation["suite"] = resolve(evaluation["suite"])
+    else:
+        evaluation["scenario"] = resolve(evaluation["scenario"])
+    try:
+        evaluation["seeds"] = parse_seeds(evaluation.get("seeds", "9001..9008"))
+    except ValueError as e:
+        raise ConfigError(f"{path}: [eval] seeds: {e}") from None
+    evaluation.setdefault("every_steps", 20_000)
+    return {
+        "name": config.get("name", path.stem),
+        "env": env,
+        "normalize": normalize,
+        "eval": evaluation,
+        "algorithm": algo,
+        "hyperparameters": hyper,
+        "policy": policy,
+    }
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    return {
+        "valveless": valveless.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _svg_curves(curves: Sequence[Mapping[str, Any]], title: str) -> str:
+    """Two panels: mean training episode return and evaluation score against steps."""
+    width, height, pad = 720, 300, 50
+    panels = [("training return (mean of the last episodes)", "train_return"),
+              ("evaluation score (benchmark, held-out seeds)", "eval_score")]
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{2 * height}" '
+             'font-family="sans-serif" font-size="12">',
+             f'<rect width="100%" height="100%" fill="white"/><text x="{pad}" y="18">{title}</text>']
+    steps = [c["timesteps"] for c in curves]
+    x_max = max(steps) if steps else 1
+    for row, (label, key) in enumerate(panels):
+        points = [(c["timesteps"], c[key]) for c in curves if c.get(key) is not None]
+        top = row * height + 30
+        inner_h = height - 70
+        parts.append(f'<text x="{pad}" y="{top + 4}">{label}</text>')
+        parts.append(f'<rect x="{pad}" y="{top + 10}" width="{width - 2 * pad}" height="{inner_h}" '
+                     'fill="none" stroke="#999"/>')
+        if not points:
+            continue
+        ys = [y for _, y in points]
+        lo, hi = min(ys), max(ys)
+        if hi - lo < 1e-9:
+            lo, hi = lo - 1.0, hi + 1.0
+        def sx(x: float) -> float:
+            return pad + (width - 2 * pad) * x / x_max
+        def sy(y: float) -> float:
+            return top + 10 + inner_h * (1.0 - (y - lo) / (hi - lo))
+        line = " ".join(f"{sx(x):.1f},{sy(y):.1f}" for x, y in points)
+        parts.append(f'<polyline points="{line}" fill="none" stroke="#1f77b4" stroke-width="1.5"/>')
+        parts.append(f'<text x="4" y="{sy(hi) + 4:.1f}">{hi:.4g}</text>')
+        parts.append(f'<text x="4" y="{sy(lo) + 4:.1f}">{lo:.4g}</text>')
+        parts.append(f'<text x="{width - pad - 60}" y="{top + inner_h + 26}">{x_max:,} steps</text>')
+    parts.append("</svg>")
+    return "\n".join(parts) + "\n"
+
+
+def evaluate(policy_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float]:
+    """Runs the exported policy through the Rust benchmark on the evaluation seeds; the mean
+    score, RMS error and failures."""
+    spec = f"policy:{policy_dir}"
+    runs = [
+        _core.bench_run(evaluation["scenario"], spec, seed, suite=evaluation.get("suite"))["result"]
+        for seed in evaluation["seeds"]
+    ]
+    return {
+        "score": float(np.mean([r["score"] for r in runs])),
+        "rms_error_m": float(np.mean([r["metrics"]["rms_error_m"] for r in runs])),
+        "failed": int(sum(r["failed"] for r in runs)),
+    }
+
+
+def train(
+    config: Mapping[str, Any], *, timesteps: int, seed: int, out: Path, threads: int = 1,
+    progress: bool = True, tensorboard: str | None = None,
+) -> dict[str, Any]:
+    """Trains, evaluates and exports; returns the summary written to ``curves.json``."""
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from valveless.sb3 import VecEnv
+
+    torch.set_num_threads(threads)
+    env_options = {k: v for k, v in config["env"].items() if k != "num_envs"}
+    num_envs = int(config["env"].get("num_envs", 8))
+    seed_root = TRAINING_SEED_BASE * (seed + 1)
+    venv = VecEnv(num_envs, seed=seed_root, num_threads=threads, **env_options)
+    layout = venv._batch._core
+    observation = {
+        "layout_version": _core.OBSERVATION_LAYOUT_VERSION,
+        "layout": {
+            "preview_steps": int(env_options.get("preview_steps", 5)),
+            "preview_stride": int(env_options.get("preview_stride", 5)),
+            "valve_actions": bool(env_options.get("valve_actions", False)),
+        },
+        "fields": list(venv.observation_names),
+    }
+    action = {
+        "pump_action": env_options.get("pump_action", "current"),
+        "valve_actions": bool(env_options.get("valve_actions", False)),
+    }
+    control_period_s = float(layout.control_period_s)
+    norm = config["normalize"]
+    gamma = float(config["hyperparameters"].get("gamma", 0.99))
+    monitored = VecMonitor(venv)
+    normalized = VecNormalize(
+        monitored,
+        norm_obs=bool(norm.get("observation", True)),
+        norm_reward=bool(norm.get("reward", False)),
+        clip_obs=float(norm.get("clip_observation", 10.0)),
+        clip_reward=float(norm.get("clip_reward", 10.0)),
+        gamma=gamma,
+    )
+    activations = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}
+    policy = config["policy"]
+    activation = policy.get("activation", "tanh" if config["algorithm"] == "ppo" else "relu")
+    if activation not in activations:
+        raise ConfigError(f"[{config['algorithm']}.policy] activation {activation!r}: use relu or tanh")
+    policy_kwargs = {"net_arch": list(policy.get("net_arch", [64, 64])),
+                     "activation_fn": activations[activation]}
+    if "log_std_init" in policy:
+        policy_kwargs["log_std_init"] = float(policy["log_std_init"])
+    algo_class = {"ppo": PPO, "sac": SAC, "td3": TD3}[config["algorithm"]]
+    model = algo_class(
+        "MlpPolicy", normalized, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs,
+        tensorboard_log=tensorboard, **config["hyperparameters"],
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoints = out / "checkpoints"
+    checkpoints.mkdir(exist_ok=True)
+    candidate = checkpoints / "candidate"
+    training = {
+        "config": config,
+        "timesteps": timesteps,
+        "seed": seed,
+        "training_seed_roots": [seed_root + i for i in range(num_envs)],
+        "evaluation_seeds": list(config["eval"]["seeds"]),
+        "versions": _versions(),
+        "command": " ".join([os.path.basename(sys.executable), "-m", "valveless.train", *sys.argv[1:]]),
+    }
+    curves: list[dict[str, Any]] = []
+    best: dict[str, Any] = {"score": -math.inf}
+    started = time.monotonic()
+
+    def export_to(directory: Path, golden: np.ndarray) -> None:
+        policy_export.export(
+            model, normalized, directory, name=config["name"], observation=observation,
+            action=action, control_period_s=control_period_s,
+            training={**training, "trained_timesteps": int(model.num_timesteps),
+                      "wall_time_s": round(time.monotonic() - started, 1)},
+            golden_observations=golden,
+        )
+
+    def checkpoint() -> None:
+        nonlocal best
+        # Golden inputs: the batch's current raw observations and the all-zero observation.
+        raw = np.asarray(normalized.get_original_obs(), dtype=np.float32)[:8]
+        golden = np.concatenate([raw, np.zeros((1, raw.shape[1]), np.float32)])
+        export_to(candidate, golden)
+        result = evaluate(candidate, config["eval"])
+        returns = [e["r"] for e in model.ep_info_buffer] if model.ep_info_buffer else []
+        point = {
+            "timesteps": int(model.num_timesteps),
+            "wall_time_s": round(time.monotonic() - started, 1),
+            "train_return": float(np.mean(returns)) if returns else None,
+            "eval_score": result["score"],
+            "eval_rms_error_m": result["rms_error_m"],
+            "eval_failed": result["failed"],
+        }
+        curves.append(point)
+        if result["score"] > best["score"]:
+            best = {**point, "score": result["score"]}
+            for name in (policy_export.WEIGHTS_FILE, policy_export.MANIFEST_FILE):
+                shutil.copyfile(candidate / name, checkpoints / f".{name}")
+            for name in (policy_export.WEIGHTS_FILE, policy_export.MANIFEST_FILE):
+                os.replace(checkpoints / f".{name}", out / name)
+            model.save(checkpoints / "best_model.zip")
+            normalized.save(str(checkpoints / "best_vecnormalize.pkl"))
+        summary = {"best": best, "curves": curves}
+        (out / "curves.json").write_text(json.dumps(summary, indent=1) + "\n")
+        (out / "curves.svg").write_text(_svg_curves(curves, f"{config['name']} ({config['algorithm']})"))
+        print(
+            f"[{point['timesteps']:>9} steps, {point['wall_time_s']:>7.0f} s] eval score "
+            f"{result['score']:6.2f} (rms {1e3 * result['rms_error_m']:.2f} mm, "
+            f"{result['failed']} failed), best {best['score']:.2f}",
+            flush=True,
+        )
+
+    every = int(config["eval"]["every_steps"])
+
+    class Evaluation(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_at:
+                self.next_at += every
+                checkpoint()
+            return True
+
+    (out / "config.toml").write_text(_toml_of(config))
+    model.learn(total_timesteps=timesteps, callback=Evaluation(), progress_bar=progress)
+    if not curves or curves[-1]["timesteps"] != model.num_timesteps:
+        checkpoint()
+    model.save(checkpoints / "last_model.zip")
+    normalized.save(str(checkpoints / "last_vecnormalize.pkl"))
+    shutil.rmtree(candidate, ignore_errors=True)
+    venv.close()
+    return {"best": best, "curves": curves}
+
+
+def _toml_of(config: Mapping[str, Any]) -> str:
+    """The resolved config as TOML (scalars, lists and one level of tables), for the record."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    lines = [f"# The configuration of this training run, as resolved by valveless.train.",
+             f"name = {value(config['name'])}", ""]
+    for section in ("env", "normalize", "eval"):
+        table = config[section]
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {value(v)}" for k, v in table.items() if not isinstance(v, Mapping)]
+        for k, v in table.items():
+            if isinstance(v, Mapping):
+                lines.append(f"[{section}.{k}]")
+                lines += [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+        lines.append("")
+    algo = config["algorithm"]
+    lines.append(f"[{algo}]")
+    lines += [f"{k} = {value(v)}" for k, v in config["hyperparameters"].items()]
+    lines.append(f"[{algo}.policy]")
+    lines += [f"{k} = {value(v)}" for k, v in config["policy"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m valveless.train", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
+    parser.add_argument("--config", required=True, help="training config (policies/configs/*.toml)")
+    parser.add_argument("--timesteps", type=int, required=True, help="environment steps to train")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (torch, SB3, environments)")
+    parser.add_argument("--out", required=True, help="policy directory to write")
+    parser.add_argument("--threads", type=int, default=1, help="torch and batch threads (1 = reproducible)")
+    parser.add_argument("--tensorboard", default=None, help="TensorBoard log folder (needs tensorboard)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.timesteps < 1:
+        parser.error(f"--timesteps must be ≥ 1, got {args.timesteps}")
+    if args.seed < 0:
+        parser.error(f"--seed must be ≥ 0, got {args.seed}")
+    if args.threads < 1:
+        parser.error(f"--threads must be ≥ 1, got {args.threads}")
+    try:
+        config = load_config(args.config, args.algo)
+    except (ConfigError, FileNotFoundError) as e:
+        parser.error(str(e))
+    if args.tensorboard is not None:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            parser.error("--tensorboard needs the tensorboard package (pip install tensorboard)")
+    progress = not args.no_progress
+    if progress:
+        try:
+            import rich  # noqa: F401
+            import tqdm  # noqa: F401
+        except ImportError:
+            progress = False
+    summary = train(config, timesteps=args.timesteps, seed=args.seed, out=Path(args.out),
+                    threads=args.threads, progress=progress, tensorboard=args.tensorboard)
+    best = summary["best"]
+    print(f"best evaluation score {best['score']:.2f} at {best['timesteps']} steps -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
