@@ -271,3 +271,22 @@ def test_ended_episodes_report_their_final_info_and_safety_event():
     else:
         raise AssertionError("full extension never ended the episode")
     env.close()
+
+
+def test_step_infos_are_opt_in_and_equal_the_single_envs_infos():
+    venv = VecEnv(num_envs=2, seed=7, step_infos=True, scenario=short_scenario(1.0))
+    singles = [SingleRodEnv(scenario=short_scenario(1.0)) for _ in range(2)]
+    venv.reset()
+    for i, env in enumerate(singles):
+        env.reset(seed=7 + i)
+    actions = np.array([[0.2], [-0.1]], np.float32)
+    _, _, _, infos = venv.step(actions)
+    for i, env in enumerate(singles):
+        info = env.step(actions[i])[4]
+        assert infos[i]["position_m"] == info["position_m"]
+        assert infos[i]["reward_terms"] == info["reward_terms"]
+    quiet = VecEnv(num_envs=2, seed=7, scenario=short_scenario(1.0))
+    quiet.reset()
+    assert quiet.step(actions)[3] == [{}, {}], "without step_infos only ended episodes carry one"
+    with pytest.raises(ValueError, match="step_infos"):
+        VecEnv(num_envs=1, step_infos="yes")

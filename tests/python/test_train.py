@@ -112,3 +112,14 @@ def test_bad_configs_and_flags_name_the_problem(tmp_path, capsys):
 def test_a_broken_export_is_refused_naming_the_file(tmp_path):
     with pytest.raises(ValueError, match="manifest.json"):
         _core.bench_run("step", f"policy:{tmp_path}", 1, suite="thesis-v1")
+
+
+def test_a_run_is_reproducible_from_its_seed_on_one_thread(tmp_path):
+    config = short_config(tmp_path, "sac")
+    weights = []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        train.main(["--algo", "sac", "--config", str(config), "--timesteps", "700", "--seed", "3",
+                    "--out", str(out), "--no-progress"])
+        weights.append((out / "policy.safetensors").read_bytes())
+    assert weights[0] == weights[1]
