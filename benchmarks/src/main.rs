@@ -346,7 +346,18 @@ fn show_episode(
         .map_err(|e| e.to_string())?;
     let run = valveless_bench::runner::run_episode(episode, c.as_mut());
     if let Some(dir) = dir {
-        let stem = stem.replace('+', "_");
+        // A file name of the spec: `adaptive+vl` → `adaptive_vl`, `policy:policies/sac` →
+        // `policy_policies_sac`.
+        let stem: String = stem
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
         write_episode_svgs(
             &run.trace,
             dir,

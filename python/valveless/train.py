@@ -204,9 +204,10 @@ def evaluate(policy_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float
 
 def train(
     config: Mapping[str, Any], *, timesteps: int, seed: int, out: Path, threads: int = 1,
-    progress: bool = True, tensorboard: str | None = None,
+    progress: bool = True, tensorboard: str | None = None, command: str = "",
 ) -> dict[str, Any]:
-    """Trains, evaluates and exports; returns the summary written to ``curves.json``."""
+    """Trains, evaluates and exports; returns the summary written to ``curves.json``.
+    ``command`` is recorded in the manifest (how the run was started)."""
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
@@ -270,7 +271,7 @@ def train(
         "training_seed_roots": [seed_root + i for i in range(num_envs)],
         "evaluation_seeds": list(config["eval"]["seeds"]),
         "versions": _versions(),
-        "command": " ".join([os.path.basename(sys.executable), "-m", "valveless.train", *sys.argv[1:]]),
+        "command": command,
     }
     curves: list[dict[str, Any]] = []
     best: dict[str, Any] = {"score": -math.inf}
@@ -407,8 +408,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             import tqdm  # noqa: F401
         except ImportError:
             progress = False
+    command = " ".join(["python -m valveless.train", *(argv if argv is not None else sys.argv[1:])])
     summary = train(config, timesteps=args.timesteps, seed=args.seed, out=Path(args.out),
-                    threads=args.threads, progress=progress, tensorboard=args.tensorboard)
+                    threads=args.threads, progress=progress, tensorboard=args.tensorboard,
+                    command=command)
     best = summary["best"]
     print(f"best evaluation score {best['score']:.2f} at {best['timesteps']} steps -> {args.out}")
     return 0

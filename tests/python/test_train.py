@@ -65,8 +65,9 @@ def test_a_short_training_run_exports_a_policy_that_rust_runs_like_sb3(tmp_path,
 
     model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(out / "checkpoints/best_model.zip", device="cpu")
     stats = VecNormalize.load(str(out / "checkpoints/best_vecnormalize.pkl"), _DummyVec(model))
+    # Run to the end like the benchmark (an untrained policy may hit an end stop).
     env = gymnasium.make("valveless/SingleRod-v0", scenario="step", suite="thesis-v1",
-                         pump_action="displacement")
+                         pump_action="displacement", terminate_on_safety_event=False)
     c = controllers.make(spec, env)
     obs, _ = env.reset(seed=1)
     c.reset()
