@@ -1,0 +1,987 @@
+//! The deployed controller's loop (DESIGN §7, `valveless-controller`): any controller of the
+//! registry at a fixed rate against a CAN bus, behind the [`crate::safety`] state machine.
+//!
+//! **One period** (tick n, due at t₀ + n·T on the monotonic clock):
+//!
+//! 1. Until the tick is due, frames are received with the time that remains, never past the
+//!    deadline ([`receive_until`]), and decoded; a valid sensor or set-point frame replaces the
+//!    latest value of its message, a rejected one is counted ([`crate::safety`]).
+//! 2. At the tick the state machine decides: in run the controller computes the command with
+//!    [`Controller::update_with_preview`] from the latest valid frames (measurement time n·T)
+//!    and the reference (with the preview it asks for); in init and safe the command is the
+//!    safe one (0 mA, the configured valve openings). A controller is reset before the first
+//!    update after entering run.
+//! 3. PumpCommand, ValveCommand and ControllerStatus go out, in that order, every tick.
+//!
+//! The reference is the scenario's trajectory sampled at T from the first entry into run
+//! (`--reference scenario:…`; its last sample holds past the end, and time goes on while the
+//! machine is safe), or the latest valid Setpoint frame (`--reference can`, monitored like a
+//! sensor; a policy's preview holds it). Valve commands are clamped to 0…1 and the pump
+//! current to the prior's ±i_max before encoding, as the plant would saturate them.
+//!
+//! **Timing.** A tick that wakes a whole period late or more skips the periods it missed (each
+//! counts as a deadline miss, and the reference skips with them); a tick whose frames go out
+//! after the next tick is due is a miss too. The compute time of a tick is decoding aside, the
+//! state machine, the controller and encoding; the send latency is from the tick's due time to
+//! its last frame sent (wake-up jitter included). Both are summarized as percentiles.
+//!
+//! **Transport loss** ([`BusError::Io`]) sends the machine safe; the bus is opened again after
+//! a wait that doubles from `reconnect.initial_backoff_ms` to `max_backoff_ms`, and the
+//! decoder's alive counters restart. **Stop** (SIGINT/SIGTERM, or `--duration` reached): the
+//! safe command goes out, the bus log is flushed, and the summary is returned.
+
+use crate::candump::CandumpLog;
+use crate::config::{ReconnectConfig, SafeState};
+use crate::frame::{Bus, BusError, Frame};
+use crate::messages::{
+    ControllerState, Decoder, Encoder, FrameFault, Message, MessageKind, NodeIds, SafeReason, Status,
+};
+use crate::safety::{FaultCounts, Input, Rejection, Safety, SafetyConfig, Transition};
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use valveless_controllers::Controller;
+use valveless_env::plant::Command;
+use valveless_env::reference::Reference;
+use valveless_env::sensors::Measurement;
+
+/// Slowest and fastest control rates `--rate-hz` accepts [Hz].
+pub const RATE_RANGE_HZ: (f64, f64) = (1.0, 200.0);
+
+/// Where the reference comes from.
+#[derive(Clone, Debug)]
+pub enum ReferenceSource {
+    /// A trajectory sampled at the control period, from the first entry into run.
+    Trajectory(Vec<Reference>),
+    /// Setpoint frames from a supervisor.
+    Can,
+}
+
+/// The settings of a loop.
+#[derive(Clone, Debug)]
+pub struct LoopSettings {
+    /// Control rate [Hz], within [`RATE_RANGE_HZ`].
+    pub rate_hz: f64,
+    /// Node addresses.
+    pub nodes: NodeIds,
+    /// Valve openings of the safe state.
+    pub safe_state: SafeState,
+    /// Safety thresholds.
+    pub safety: SafetyConfig,
+    /// Reconnection after a transport loss.
+    pub reconnect: ReconnectConfig,
+    /// Pump current saturation of the driver [mA] (the prior's i_max).
+    pub max_current_ma: f64,
+    /// Stop after this long [s] (`None`: until SIGINT/SIGTERM).
+    pub duration_s: Option<f64>,
+}
+
+/// The latest valid value of each input message.
+#[derive(Clone, Copy, Debug, Default)]
+struct Latest {
+    position_m: f64,
+    pressure_a_pa: f64,
+    pressure_b_pa: f64,
+    shaft_speed_rpm: f64,
+    setpoint: Reference,
+}
+
+/// The frames of one tick and what the tick decided.
+#[derive(Clone, Copy, Debug)]
+pub struct TickOutput {
+    /// PumpCommand, ValveCommand, ControllerStatus (in sending order).
+    pub frames: [Frame; 3],
+    /// The command they carry.
+    pub command: Command,
+    /// The state of this tick.
+    pub state: ControllerState,
+    /// A change of state at this tick.
+    pub transition: Option<Transition>,
+    /// Compute time of the tick [ns].
+    pub compute_ns: u64,
+}
+
+/// The controller side of the bus, without a clock: frames in ([`ControlLoop::receive`]),
+/// one tick at a time out ([`ControlLoop::tick`]). [`ControlLoop::run`] drives it in real time.
+pub struct ControlLoop {
+    settings: LoopSettings,
+    controller: Box<dyn Controller>,
+    reference: ReferenceSource,
+    preview: Vec<Reference>,
+    safety: Safety,
+    encoder: Encoder,
+    decoder: Decoder,
+    latest: Latest,
+    run_start_tick: Option<u64>,
+    deadline_misses: u64,
+    last_compute_us: u16,
+    frames_received: u64,
+    foreign_frames: u64,
+    encode_errors: u64,
+}
+
+impl ControlLoop {
+    /// A loop in init around `controller`.
+    pub fn new(settings: LoopSettings, controller: Box<dyn Controller>, reference: ReferenceSource) -> Self {
+        let inputs: Vec<Input> = match reference {
+            ReferenceSource::Trajectory(_) => Input::SENSORS.to_vec(),
+            ReferenceSource::Can => Input::SENSORS.into_iter().chain([Input::Setpoint]).collect(),
+        };
+        Self {
+            safety: Safety::new(settings.safety, &inputs),
+            encoder: Encoder::new(settings.nodes),
+            decoder: Decoder::new(settings.nodes),
+            preview: Vec::with_capacity(controller.preview_periods()),
+            settings,
+            controller,
+            reference,
+            latest: Latest::default(),
+            run_start_tick: None,
+            deadline_misses: 0,
+            last_compute_us: 0,
+            frames_received: 0,
+            foreign_frames: 0,
+            encode_errors: 0,
+        }
+    }
+
+    /// The control period [s].
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.settings.rate_hz
+    }
+
+    /// The state machine.
+    pub fn safety(&self) -> &Safety {
+        &self.safety
+    }
+
+    /// Takes in one received frame.
+    pub fn receive(&mut self, frame: &Frame) {
+        self.frames_received += 1;
+        match self.decoder.decode(frame) {
+            Ok(message) => {
+                let l = &mut self.latest;
+                let input = match message {
+                    Message::Position { position_m } => {
+                        l.position_m = position_m;
+                        Input::Position
+                    }
+                    Message::Pressures {
+                        pressure_a_pa,
+                        pressure_b_pa,
+                    } => {
+                        (l.pressure_a_pa, l.pressure_b_pa) = (pressure_a_pa, pressure_b_pa);
+                        Input::Pressures
+                    }
+                    Message::ShaftSpeed { shaft_speed_rpm } => {
+                        l.shaft_speed_rpm = shaft_speed_rpm;
+                        Input::ShaftSpeed
+                    }
+                    Message::Setpoint {
+                        position_m,
+                        velocity_m_per_s,
+                    } => {
+                        l.setpoint = Reference {
+                            position_m,
+                            velocity_m_per_s,
+                            acceleration_m_per_s2: 0.0,
+                        };
+                        Input::Setpoint
+                    }
+                    // Commands and heartbeats of another controller on the bus.
+                    Message::PumpCommand { .. } | Message::ValveCommand { .. } | Message::Status(_) => {
+                        self.foreign_frames += 1;
+                        return;
+                    }
+                };
+                self.safety.valid(input);
+            }
+            Err(fault) => self.safety.rejected(input_of(&fault), Rejection::of(&fault)),
+        }
+    }
+
+    /// Counts missed deadlines (reported on the heartbeat).
+    pub fn count_deadline_misses(&mut self, misses: u64) {
+        self.deadline_misses += misses;
+    }
+
+    /// The transport failed: safe at once; the decoder's counters restart with the next bus.
+    pub fn transport_lost(&mut self) -> Option<Transition> {
+        self.decoder.reset();
+        self.safety.transport_lost()
+    }
+
+    /// Runs tick `tick` (module docs) and returns its frames.
+    pub fn tick(&mut self, tick: u64) -> TickOutput {
+        let started = Instant::now();
+        let verdict = self.safety.tick(tick);
+        let mut transition = verdict.transition;
+        let mut command = self.safe_command();
+        if verdict.state == ControllerState::Run {
+            if verdict.reset_controller {
+                self.controller.reset();
+            }
+            let start = *self.run_start_tick.get_or_insert(tick);
+            let reference = self.reference_at(tick.saturating_sub(start) as usize);
+            let measurement = Measurement {
+                time_s: tick as f64 * self.period_s(),
+                position_m: self.latest.position_m,
+                pressure_a_pa: self.latest.pressure_a_pa,
+                pressure_b_pa: self.latest.pressure_b_pa,
+                shaft_speed_rpm: self.latest.shaft_speed_rpm,
+            };
+            let u = self
+                .controller
+                .update_with_preview(&measurement, &reference, &self.preview, self.period_s());
+            if [u.pump_current_ma, u.valve_a, u.valve_b].iter().all(|v| v.is_finite()) {
+                let i_max = self.settings.max_current_ma;
+                command = Command {
+                    pump_current_ma: u.pump_current_ma.clamp(-i_max, i_max),
+                    valve_a: u.valve_a.clamp(0.0, 1.0),
+                    valve_b: u.valve_b.clamp(0.0, 1.0),
+                };
+            } else {
+                transition = self.safety.command_not_finite().or(transition);
+            }
+        }
+        self.finish(command, transition, started)
+    }
+
+    /// The frames of a stop: the machine goes safe for good and the safe command goes out.
+    pub fn shutdown(&mut self) -> TickOutput {
+        let started = Instant::now();
+        let transition = self.safety.shutdown();
+        self.finish(self.safe_command(), transition, started)
+    }
+
+    fn finish(&mut self, mut command: Command, transition: Option<Transition>, started: Instant) -> TickOutput {
+        let state = self.safety.state();
+        let frames = match self.encode(&command, state) {
+            Ok(frames) => frames,
+            Err(fault) => {
+                self.encode_errors += 1;
+                eprintln!("event=encode_error error=\"{fault}\"");
+                command = self.safe_command();
+                self.encode(&command, state).unwrap_or_default()
+            }
+        };
+        let compute_ns = started.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
+        self.last_compute_us = (compute_ns / 1000).min(u64::from(u16::MAX)) as u16;
+        TickOutput {
+            frames,
+            command,
+            state,
+            transition,
+            compute_ns,
+        }
+    }
+
+    fn encode(&mut self, command: &Command, state: ControllerState) -> Result<[Frame; 3], FrameFault> {
+        let c = self.safety.counts();
+        let saturate = |n: u64| n.min(u64::from(u16::MAX)) as u16;
+        let status = Status {
+            state,
+            reason: self.safety.reason(),
+            crc_faults: saturate(c.crc),
+            counter_faults: saturate(c.counter),
+            range_faults: saturate(c.range + c.length),
+            timeouts: saturate(c.timeouts),
+            deadline_misses: saturate(self.deadline_misses),
+            compute_us: self.last_compute_us,
+        };
+        Ok([
+            self.encoder.encode(&Message::PumpCommand {
+                pump_current_ma: command.pump_current_ma,
+            })?,
+            self.encoder.encode(&Message::ValveCommand {
+                valve_a: command.valve_a,
+                valve_b: command.valve_b,
+            })?,
+            self.encoder.encode(&Message::Status(status))?,
+        ])
+    }
+
+    fn safe_command(&self) -> Command {
+        Command {
+            pump_current_ma: 0.0,
+            valve_a: self.settings.safe_state.valve_a,
+            valve_b: self.settings.safe_state.valve_b,
+        }
+    }
+
+    /// The reference `k` periods after the first entry into run, with the preview filled in.
+    fn reference_at(&mut self, k: usize) -> Reference {
+        let wanted = self.controller.preview_periods();
+        self.preview.clear();
+        match &self.reference {
+            ReferenceSource::Trajectory(samples) => {
+                let last = samples.len().saturating_sub(1);
+                let start = (k + 1).min(samples.len());
+                self.preview
+                    .extend_from_slice(&samples[start..(start + wanted).min(samples.len())]);
+                samples.get(k.min(last)).copied().unwrap_or_default()
+            }
+            ReferenceSource::Can => {
+                let held = self.latest.setpoint;
+                self.preview.extend(std::iter::repeat_n(held, wanted));
+                held
+            }
+        }
+    }
+
+    /// Drives the loop in real time on `open`'s bus until `stop` is set or the duration is
+    /// reached, logging every frame to `log`; the summary of the run. An error only if the bus
+    /// cannot be opened at start.
+    pub fn run(
+        mut self,
+        open: &mut dyn FnMut() -> Result<Box<dyn Bus>, BusError>,
+        mut log: Option<CandumpLog>,
+        stop: &AtomicBool,
+    ) -> Result<ControllerSummary, BusError> {
+        let period = Duration::from_secs_f64(self.period_s());
+        let mut summary = ControllerSummary {
+            controller: self.controller.name(),
+            rate_hz: self.settings.rate_hz,
+            ..ControllerSummary::default()
+        };
+        let mut bus = Some(open()?);
+        summary.bus = bus.as_ref().map(|b| b.describe()).unwrap_or_default();
+        let backoff_range = (
+            Duration::from_millis(self.settings.reconnect.initial_backoff_ms),
+            Duration::from_millis(self.settings.reconnect.max_backoff_ms),
+        );
+        let mut backoff = backoff_range.0;
+        let mut reconnect_at = Instant::now();
+        let mut compute_ns: Vec<u64> = Vec::new();
+        let mut latency_ns: Vec<u64> = Vec::new();
+        let start = Instant::now();
+        let end = self.settings.duration_s.map(|d| start + Duration::from_secs_f64(d));
+        let mut tick: u64 = 0;
+        log_event(
+            start,
+            "start",
+            &[("controller", &summary.controller), ("bus", &summary.bus)],
+        );
+        loop {
+            let due = start + period.mul_f64(tick as f64);
+            let until = end.map_or(due, |e| e.min(due));
+            // 1. Receive until the tick is due, or a stop.
+            let stopping = loop {
+                if stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
+                    break true;
+                }
+                let Some(b) = bus.as_mut() else {
+                    let now = Instant::now();
+                    if now >= reconnect_at {
+                        match open() {
+                            Ok(b) => {
+                                summary.reconnects += 1;
+                                log_event(start, "reconnected", &[("bus", &b.describe())]);
+                                bus = Some(b);
+                                backoff = backoff_range.0;
+                                continue;
+                            }
+                            Err(e) => {
+                                let wait = backoff.as_millis().to_string();
+                                log_event(
+                                    start,
+                                    "reconnect_failed",
+                                    &[("error", &e.to_string()), ("retry_ms", &wait)],
+                                );
+                                reconnect_at = now + backoff;
+                                backoff = (backoff * 2).min(backoff_range.1);
+                            }
+                        }
+                    }
+                    let now = Instant::now();
+                    if now >= until {
+                        break false;
+                    }
+                    std::thread::sleep(reconnect_at.min(until).saturating_duration_since(now));
+                    continue;
+                };
+                let received = receive_until(b.as_mut(), until, stop, |frame| {
+                    if let Some(log) = log.as_mut() {
+                        let _ = log.log(frame);
+                    }
+                    self.receive(frame);
+                });
+                match received {
+                    Ok(true) => continue,
+                    Ok(false) => break false,
+                    Err(BusError::Malformed { reason, .. }) => {
+                        summary.malformed_input += 1;
+                        log_event(start, "malformed_input", &[("reason", &reason)]);
+                    }
+                    Err(e) => {
+                        log_event(start, "transport_lost", &[("error", &e.to_string())]);
+                        bus = None;
+                        reconnect_at = Instant::now() + backoff;
+                        if let Some(t) = self.transport_lost() {
+                            self.log_transition(start, &t, &mut summary);
+                        }
+                    }
+                }
+            };
+            if stopping {
+                let out = self.shutdown();
+                if let Some(t) = out.transition {
+                    self.log_transition(start, &t, &mut summary);
+                }
+                self.send(&mut bus, &out.frames, &mut log, &mut summary);
+                summary.ticks = tick;
+                break;
+            }
+            // 2. The tick, skipping any periods missed.
+            let woke = Instant::now();
+            let behind = (woke.duration_since(due).as_secs_f64() / period.as_secs_f64()) as u64;
+            if behind > 0 {
+                self.count_deadline_misses(behind);
+                summary.deadline_misses += behind;
+                tick += behind;
+            }
+            let out = self.tick(tick);
+            if let Some(t) = out.transition {
+                self.log_transition(start, &t, &mut summary);
+            }
+            if out.state == ControllerState::Run {
+                summary.run_ticks += 1;
+            }
+            if !self.send(&mut bus, &out.frames, &mut log, &mut summary) {
+                reconnect_at = Instant::now() + backoff;
+                if let Some(t) = self.transport_lost() {
+                    self.log_transition(start, &t, &mut summary);
+                }
+            }
+            let sent = Instant::now();
+            let due_now = start + period.mul_f64(tick as f64);
+            if sent >= due_now + period {
+                self.count_deadline_misses(1);
+                summary.deadline_misses += 1;
+            }
+            compute_ns.push(out.compute_ns);
+            latency_ns.push(sent.duration_since(due_now).as_nanos() as u64);
+            tick += 1;
+        }
+        if let Some(log) = log.as_mut() {
+            if let Err(e) = log.flush() {
+                log_event(start, "log_error", &[("error", &e.to_string())]);
+            }
+        }
+        summary.elapsed_s = start.elapsed().as_secs_f64();
+        summary.state = self.safety.state();
+        summary.reason = self.safety.reason();
+        summary.faults = *self.safety.counts();
+        summary.frames_received = self.frames_received;
+        summary.foreign_frames = self.foreign_frames;
+        summary.encode_errors = self.encode_errors;
+        summary.compute_us = Percentiles::of(&mut compute_ns);
+        summary.send_latency_us = Percentiles::of(&mut latency_ns);
+        let (ticks, misses) = (summary.ticks.to_string(), summary.deadline_misses.to_string());
+        log_event(start, "stop", &[("ticks", &ticks), ("deadline_misses", &misses)]);
+        Ok(summary)
+    }
+
+    /// Sends `frames` and logs them; false if the transport failed (the bus is dropped).
+    fn send(
+        &mut self,
+        bus: &mut Option<Box<dyn Bus>>,
+        frames: &[Frame],
+        log: &mut Option<CandumpLog>,
+        summary: &mut ControllerSummary,
+    ) -> bool {
+        let Some(b) = bus.as_mut() else {
+            return true;
+        };
+        for frame in frames {
+            match b.send(frame) {
+                Ok(()) => {
+                    summary.frames_sent += 1;
+                    if let Some(log) = log.as_mut() {
+                        let _ = log.log(frame);
+                    }
+                }
+                Err(BusError::Io { source, .. }) => {
+                    eprintln!("event=transport_lost error=\"{source}\"");
+                    *bus = None;
+                    return false;
+                }
+                Err(e) => {
+                    summary.send_errors += 1;
+                    eprintln!("event=send_error error=\"{e}\"");
+                }
+            }
+        }
+        true
+    }
+
+    fn log_transition(&self, start: Instant, t: &Transition, summary: &mut ControllerSummary) {
+        let record = TransitionRecord {
+            tick: t.tick,
+            time_s: t.tick as f64 * self.period_s(),
+            from: t.from,
+            to: t.to,
+            reason: t.reason,
+            input: t.input.map(Input::name),
+        };
+        log_event(
+            start,
+            "state",
+            &[
+                ("tick", &t.tick.to_string()),
+                ("from", t.from.name()),
+                ("to", t.to.name()),
+                ("reason", t.reason.name()),
+                ("input", t.input.map_or("-", Input::name)),
+            ],
+        );
+        summary.transitions.push(record);
+    }
+}
+
+/// How long before a deadline a blocking receive hands over to a precise sleep: longer than
+/// the overrun of a socket receive timeout (`SO_RCVTIMEO` is rounded up to whole kernel ticks,
+/// up to two ticks of 10 ms at HZ = 100), while sleeps run on high-resolution timers.
+pub const RECEIVE_GUARD: Duration = Duration::from_millis(21);
+
+/// Receives frames from `bus` into `on_frame` until `due`, never past it: blocking receives
+/// while more than [`RECEIVE_GUARD`] remains, then a sleep to `due` and a non-blocking drain
+/// of what arrived meanwhile. `Ok(true)` if `stop` was set first (checked between receives).
+pub fn receive_until(
+    bus: &mut dyn Bus,
+    due: Instant,
+    stop: &AtomicBool,
+    mut on_frame: impl FnMut(&Frame),
+) -> Result<bool, BusError> {
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(true);
+        }
+        let remaining = due.saturating_duration_since(Instant::now());
+        if remaining > RECEIVE_GUARD {
+            if let Some(frame) = bus.recv(remaining - RECEIVE_GUARD)? {
+                on_frame(&frame);
+            }
+            continue;
+        }
+        std::thread::sleep(remaining);
+        while let Some(frame) = bus.recv(Duration::ZERO)? {
+            on_frame(&frame);
+        }
+        return Ok(false);
+    }
+}
+
+/// A structured log line on stderr: `t=1.234 event=state from=run to=safe …`.
+fn log_event(start: Instant, event: &str, fields: &[(&str, &str)]) {
+    let mut line = format!("t={:.3} event={event}", start.elapsed().as_secs_f64());
+    for (k, v) in fields {
+        if v.contains(' ') {
+            line += &format!(" {k}=\"{v}\"");
+        } else {
+            line += &format!(" {k}={v}");
+        }
+    }
+    eprintln!("{line}");
+}
+
+/// The input a decoder fault concerns, from the message (or `Message.signal`) it names.
+fn input_of(fault: &FrameFault) -> Option<Input> {
+    let name = match fault {
+        FrameFault::Crc { message } => message,
+        FrameFault::RepeatedCounter { message, .. } | FrameFault::SkippedCounter { message, .. } => message,
+        FrameFault::OutOfRange { signal, .. } | FrameFault::NotFinite { signal } => signal,
+        FrameFault::UnknownId { .. } | FrameFault::Length { .. } => return None,
+    };
+    let message = name.split('.').next().unwrap_or(name);
+    [
+        (MessageKind::CylinderPosition, Input::Position),
+        (MessageKind::LinePressures, Input::Pressures),
+        (MessageKind::ShaftSpeed, Input::ShaftSpeed),
+        (MessageKind::PositionSetpoint, Input::Setpoint),
+    ]
+    .into_iter()
+    .find(|(kind, _)| kind.name() == message)
+    .map(|(_, input)| input)
+}
+
+/// p50, p99, p99.9 and the largest of a sample [µs].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// The percentiles (nearest rank) of `ns`, in µs; sorts `ns`.
+    pub fn of(ns: &mut [u64]) -> Self {
+        if ns.is_empty() {
+            return Self::default();
+        }
+        ns.sort_unstable();
+        let at = |q: f64| ns[((q * ns.len() as f64).ceil() as usize).clamp(1, ns.len()) - 1] as f64 / 1e3;
+        Self {
+            p50: at(0.5),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: at(1.0),
+        }
+    }
+}
+
+/// One change of state, as summarized.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransitionRecord {
+    /// Tick of the change.
+    pub tick: u64,
+    /// Its time since start [s].
+    pub time_s: f64,
+    /// State before.
+    pub from: ControllerState,
+    /// State after.
+    pub to: ControllerState,
+    /// Why.
+    pub reason: SafeReason,
+    /// The input at fault.
+    pub input: Option<&'static str>,
+}
+
+/// The summary of a run of the controller (`--json`).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ControllerSummary {
+    /// Controller name.
+    pub controller: String,
+    /// The bus.
+    pub bus: String,
+    /// Control rate [Hz].
+    pub rate_hz: f64,
+    /// Ticks run (periods since start).
+    pub ticks: u64,
+    /// Ticks in run.
+    pub run_ticks: u64,
+    /// Wall time [s].
+    pub elapsed_s: f64,
+    /// Final state (safe after a stop).
+    pub state: ControllerState,
+    /// Final reason.
+    pub reason: SafeReason,
+    /// Every change of state.
+    pub transitions: Vec<TransitionRecord>,
+    /// Rejected frames by class and timeouts.
+    pub faults: FaultCounts,
+    /// Frames received.
+    pub frames_received: u64,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Commands and heartbeats of other controllers received.
+    pub foreign_frames: u64,
+    /// Input the transport could not read as frames.
+    pub malformed_input: u64,
+    /// Sends refused without a transport loss.
+    pub send_errors: u64,
+    /// Commands the encoder refused (the safe command went out instead).
+    pub encode_errors: u64,
+    /// Deadline misses (module docs).
+    pub deadline_misses: u64,
+    /// Transport reconnections.
+    pub reconnects: u64,
+    /// Per-tick compute time [µs].
+    pub compute_us: Percentiles,
+    /// From each tick's due time to its last frame sent [µs].
+    pub send_latency_us: Percentiles,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use valveless_env::config;
+
+    fn settings() -> LoopSettings {
+        LoopSettings {
+            rate_hz: 50.0,
+            nodes: NodeIds::default(),
+            safe_state: SafeState {
+                valve_a: 0.25,
+                valve_b: 0.5,
+            },
+            safety: SafetyConfig {
+                sensor_timeout_periods: 3,
+                fault_limit: 3,
+                recovery_frames: 4,
+            },
+            reconnect: ReconnectConfig::default(),
+            max_current_ma: 1800.0,
+            duration_s: None,
+        }
+    }
+
+    /// A `pd` loop tracking a reference at 0.3 m.
+    fn pd_loop() -> ControlLoop {
+        let prior = config::preset("testbed").unwrap();
+        let c = valveless_controllers::make("pd", &prior, &serde_json::Value::Null).unwrap();
+        let target = Reference {
+            position_m: 0.3,
+            ..Reference::default()
+        };
+        ControlLoop::new(settings(), c, ReferenceSource::Trajectory(vec![target; 100]))
+    }
+
+    /// The plant's frames of one period at `position_m`.
+    fn sensors(encoder: &mut Encoder, position_m: f64) -> Vec<Frame> {
+        [
+            Message::Position { position_m },
+            Message::Pressures {
+                pressure_a_pa: 2.0e6,
+                pressure_b_pa: 1.0e6,
+            },
+            Message::ShaftSpeed {
+                shaft_speed_rpm: 1000.0,
+            },
+        ]
+        .iter()
+        .map(|m| encoder.encode(m).unwrap())
+        .collect()
+    }
+
+    /// What the plant decodes of a tick's frames: (pump current, valves, status).
+    fn decoded(decoder: &mut Decoder, out: &TickOutput) -> (f64, (f64, f64), Status) {
+        let mut pump = f64::NAN;
+        let mut valves = (f64::NAN, f64::NAN);
+        let mut status = Status::default();
+        for f in &out.frames {
+            match decoder.decode(f).unwrap() {
+                Message::PumpCommand { pump_current_ma } => pump = pump_current_ma,
+                Message::ValveCommand { valve_a, valve_b } => valves = (valve_a, valve_b),
+                Message::Status(s) => status = s,
+                other => panic!("{other:?}"),
+            }
+        }
+        (pump, valves, status)
+    }
+
+    #[test]
+    fn init_sends_the_safe_command_then_run_drives_the_pump() {
+        let mut l = pd_loop();
+        let (mut plant, mut seen) = (Encoder::new(NodeIds::default()), Decoder::new(NodeIds::default()));
+        for tick in 0..3 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            let out = l.tick(tick);
+            let (pump, valves, status) = decoded(&mut seen, &out);
+            assert_eq!((pump, valves), (0.0, (0.25, 0.5)), "tick {tick}: safe command in init");
+            assert_eq!(status.state, ControllerState::Init);
+        }
+        sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+        let out = l.tick(3);
+        let (pump, _, status) = decoded(&mut seen, &out);
+        assert_eq!(status.state, ControllerState::Run);
+        assert!(pump > 630.0, "0.2 m short: extend past the dead zone, {pump} mA");
+        assert_eq!(out.transition.unwrap().to, ControllerState::Run);
+    }
+
+    #[test]
+    fn a_sensor_timeout_sends_the_safe_command_in_the_period_it_expires() {
+        let mut l = pd_loop();
+        let (mut plant, mut seen) = (Encoder::new(NodeIds::default()), Decoder::new(NodeIds::default()));
+        for tick in 0..6 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            l.tick(tick);
+        }
+        assert_eq!(l.safety().state(), ControllerState::Run);
+        // The plant falls silent after tick 5: ticks 6, 7 and 8 see nothing.
+        assert_eq!(decoded(&mut seen, &l.tick(6)).2.state, ControllerState::Run);
+        assert_eq!(decoded(&mut seen, &l.tick(7)).2.state, ControllerState::Run);
+        let (pump, valves, status) = decoded(&mut seen, &l.tick(8));
+        assert_eq!((pump, valves), (0.0, (0.25, 0.5)));
+        assert_eq!(
+            (status.state, status.reason),
+            (ControllerState::Safe, SafeReason::SensorTimeout)
+        );
+        assert_eq!(status.timeouts, 3, "each of the three sensor messages timed out once");
+    }
+
+    #[test]
+    fn corrupted_frames_are_counted_on_the_heartbeat_and_trip_safe_when_they_persist() {
+        let mut l = pd_loop();
+        let (mut plant, mut seen) = (Encoder::new(NodeIds::default()), Decoder::new(NodeIds::default()));
+        for tick in 0..5 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            l.tick(tick);
+        }
+        for tick in 5..8 {
+            let mut frames = sensors(&mut plant, 0.1);
+            frames[0].data[0] ^= 0x10;
+            frames.iter().for_each(|f| l.receive(f));
+            let (_, _, status) = decoded(&mut seen, &l.tick(tick));
+            assert!(status.crc_faults >= (tick - 4) as u16, "{status:?}");
+        }
+        assert_eq!(l.safety().state(), ControllerState::Safe);
+        assert_eq!(l.safety().reason(), SafeReason::FrameFaults);
+    }
+
+    /// A controller that returns NaN once it is past `after` updates.
+    struct Nan {
+        updates: usize,
+        after: usize,
+    }
+
+    impl Controller for Nan {
+        fn name(&self) -> String {
+            "nan".into()
+        }
+        fn reset(&mut self) {
+            self.updates = 0;
+        }
+        fn update(&mut self, _: &Measurement, _: &Reference, _: f64) -> Command {
+            self.updates += 1;
+            Command {
+                pump_current_ma: if self.updates > self.after { f64::NAN } else { 100.0 },
+                ..Command::default()
+            }
+        }
+        fn config(&self) -> serde_json::Value {
+            serde_json::Value::Null
+        }
+        fn diagnostics(&self, _: &mut Vec<valveless_controllers::Diagnostic>) {}
+    }
+
+    #[test]
+    fn a_non_finite_command_sends_safe_in_the_same_tick_and_recovery_resets_the_controller() {
+        let c = Box::new(Nan { updates: 0, after: 2 });
+        let mut l = ControlLoop::new(settings(), c, ReferenceSource::Trajectory(vec![Reference::default()]));
+        let (mut plant, mut seen) = (Encoder::new(NodeIds::default()), Decoder::new(NodeIds::default()));
+        let mut pumps = Vec::new();
+        let mut states = Vec::new();
+        for tick in 0..14 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            let (pump, _, status) = decoded(&mut seen, &l.tick(tick));
+            pumps.push(pump);
+            states.push((status.state, status.reason));
+        }
+        // Run at tick 3; updates 1 and 2 drive, the third is NaN → safe at once (tick 5);
+        // four valid periods later (ticks 6…9) the reset controller drives again.
+        assert_eq!(
+            &pumps[3..],
+            [100.0, 100.0, 0.0, 0.0, 0.0, 0.0, 100.0, 100.0, 0.0, 0.0, 0.0]
+        );
+        assert_eq!(states[5], (ControllerState::Safe, SafeReason::NonFiniteCommand));
+        assert_eq!(states[9].0, ControllerState::Run);
+    }
+
+    #[test]
+    fn a_can_reference_is_a_monitored_input_and_drives_the_controller() {
+        let prior = config::preset("testbed").unwrap();
+        let c = valveless_controllers::make("pd", &prior, &serde_json::Value::Null).unwrap();
+        let mut l = ControlLoop::new(settings(), c, ReferenceSource::Can);
+        let (mut plant, mut supervisor) = (Encoder::new(NodeIds::default()), Encoder::new(NodeIds::default()));
+        for tick in 0..10 {
+            sensors(&mut plant, 0.25).iter().for_each(|f| l.receive(f));
+            assert_eq!(l.tick(tick).state, ControllerState::Init, "no set-point yet");
+        }
+        let mut pumps = Vec::new();
+        for (tick, target) in (10..20).zip([0.4, 0.4, 0.4, 0.4, 0.4, 0.1, 0.1, 0.1, 0.1, 0.1]) {
+            sensors(&mut plant, 0.25).iter().for_each(|f| l.receive(f));
+            let setpoint = Message::Setpoint {
+                position_m: target,
+                velocity_m_per_s: 0.0,
+            };
+            l.receive(&supervisor.encode(&setpoint).unwrap());
+            pumps.push(l.tick(tick).command.pump_current_ma);
+        }
+        assert_eq!(&pumps[..3], [0.0; 3], "init until four set-points");
+        assert!(pumps[3] > 630.0 && pumps[4] > 630.0, "extend toward 0.4 m: {pumps:?}");
+        assert!(
+            pumps[6..].iter().all(|&i| i < -630.0),
+            "retract toward 0.1 m: {pumps:?}"
+        );
+        // The supervisor falls silent: three periods later, safe.
+        for tick in 20..23 {
+            sensors(&mut plant, 0.25).iter().for_each(|f| l.receive(f));
+            l.tick(tick);
+        }
+        assert_eq!(l.safety().reason(), SafeReason::SensorTimeout);
+    }
+
+    #[test]
+    fn commands_are_clamped_to_what_the_plant_would_saturate_to() {
+        let mut l = pd_loop();
+        let mut plant = Encoder::new(NodeIds::default());
+        for tick in 0..5 {
+            // 0.3 m short of the reference with K_p = 6 /m: δ = 1, i = i_max, not more.
+            sensors(&mut plant, 0.0).iter().for_each(|f| l.receive(f));
+            let out = l.tick(tick);
+            assert!(out.command.pump_current_ma <= 1800.0);
+        }
+    }
+
+    #[test]
+    fn a_lost_transport_sends_safe_then_the_loop_reconnects_and_recovers() {
+        use crate::bus::memory::{MemoryBus, pair};
+        use std::sync::{Arc, mpsc};
+        // Real time, 50 Hz: the "plant" is this thread, on a fresh in-memory bus per connection.
+        let (ends, waiting) = mpsc::channel::<MemoryBus>();
+        let stop = Arc::new(AtomicBool::new(false));
+        let controller = std::thread::spawn({
+            let stop = Arc::clone(&stop);
+            move || {
+                let mut open = || match waiting.try_recv() {
+                    Ok(end) => Ok(Box::new(end) as Box<dyn Bus>),
+                    Err(_) => Err(BusError::Io {
+                        bus: "memory:test".into(),
+                        source: std::io::Error::new(std::io::ErrorKind::NotConnected, "no bus yet"),
+                    }),
+                };
+                let mut l = pd_loop();
+                l.settings.reconnect = ReconnectConfig {
+                    initial_backoff_ms: 10,
+                    max_backoff_ms: 20,
+                };
+                l.run(&mut open, None, &stop).unwrap()
+            }
+        });
+        for _connection in 0..2 {
+            let (end, mut plant_end) = pair();
+            ends.send(end).unwrap();
+            // A restarted plant's alive counters start over: the decoder restarts with the bus.
+            let mut plant = Encoder::new(NodeIds::default());
+            for _ in 0..25 {
+                for f in sensors(&mut plant, 0.1) {
+                    let _ = plant_end.send(&f);
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            drop(plant_end);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        stop.store(true, Ordering::Relaxed);
+        let summary = controller.join().unwrap();
+        let reasons: Vec<(ControllerState, SafeReason)> =
+            summary.transitions.iter().map(|t| (t.to, t.reason)).collect();
+        use ControllerState::{Run, Safe};
+        assert_eq!(
+            reasons,
+            [
+                (Run, SafeReason::None),
+                (Safe, SafeReason::TransportLoss),
+                (Run, SafeReason::None),
+                (Safe, SafeReason::TransportLoss),
+                (Safe, SafeReason::Shutdown)
+            ]
+        );
+        assert_eq!(summary.reconnects, 1);
+        assert_eq!(summary.faults.counter, 0, "no counter fault across the reconnection");
+    }
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let mut ns: Vec<u64> = (1..=1000).map(|k| k * 1000).collect();
+        let p = Percentiles::of(&mut ns);
+        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
+    }
+}

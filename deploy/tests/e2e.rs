@@ -1,0 +1,451 @@
+//! End to end: the two real binaries, `valveless-controller` and `valveless-plant`, closing the
+//! loop over CAN-over-UDP on 127.0.0.1 in real time (DESIGN §7). Each test runs a few seconds
+//! of the `step` scenario (15 s at most) on free ports of its own; one runs over slcan on a
+//! pair of pseudo-terminals joined like a null-modem cable.
+
+use serde_json::Value;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use valveless_deploy::candump::parse_line;
+use valveless_deploy::messages::{ControllerState, Decoder, Message, NodeIds, SafeReason};
+
+const CONTROLLER: &str = env!("CARGO_BIN_EXE_valveless-controller");
+const PLANT: &str = env!("CARGO_BIN_EXE_valveless-plant");
+/// The step scenario's control period [s].
+const PERIOD_S: f64 = 0.02;
+
+/// A scratch directory of one test.
+fn scratch(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("valveless-e2e-{test}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The `--bus` of the plant and of the controller, joined over two free ports.
+fn buses() -> (String, String) {
+    let (p, c) = (free_port(), free_port());
+    (
+        format!("udp:127.0.0.1:{p}=127.0.0.1:{c}"),
+        format!("udp:127.0.0.1:{c}=127.0.0.1:{p}"),
+    )
+}
+
+fn spawn(binary: &str, args: &[&str]) -> Child {
+    Command::new(binary)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for `child` (killing it after `limit`) and parses its `--json` summary.
+fn summary(child: Child, limit: Duration) -> Value {
+    let started = Instant::now();
+    let mut child = child;
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > limit {
+            child.kill().unwrap();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}\nstderr:\n{stderr}", out.status);
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}\nstderr:\n{stderr}", String::from_utf8_lossy(&out.stdout)))
+}
+
+/// Sends SIGTERM to `child`.
+fn terminate(child: &Child) {
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// The plant on `step` (seed 1) for `duration_s`, with `faults`.
+fn plant(bus: &str, duration_s: f64, faults: &str) -> Child {
+    let duration = duration_s.to_string();
+    spawn(
+        PLANT,
+        &[
+            "--scenario",
+            "step",
+            "--seed",
+            "1",
+            "--bus",
+            bus,
+            "--duration",
+            &duration,
+            "--faults",
+            faults,
+            "--wait-s",
+            "20",
+            "--json",
+        ],
+    )
+}
+
+/// `pd` on the `step` reference for `duration_s`, with `extra` arguments.
+fn controller(bus: &str, duration_s: f64, extra: &[&str]) -> Child {
+    let duration = duration_s.to_string();
+    let mut args = vec![
+        "--controller",
+        "pd",
+        "--reference",
+        "scenario:step",
+        "--seed",
+        "1",
+        "--bus",
+        bus,
+        "--duration",
+        &duration,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    spawn(CONTROLLER, &args)
+}
+
+/// (state, reason) of each heartbeat change the plant heard.
+fn heartbeat(plant: &Value) -> Vec<(String, String)> {
+    plant["heartbeat"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| {
+            (
+                h["state"].as_str().unwrap().to_owned(),
+                h["reason"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+/// (to, reason) of each of the controller's transitions.
+fn transitions(controller: &Value) -> Vec<(String, String)> {
+    controller["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["to"].as_str().unwrap().to_owned(),
+                t["reason"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
+}
+
+fn pair(names: &[(&str, &str)]) -> Vec<(String, String)> {
+    names.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect()
+}
+
+/// The benchmark's RMS tracking error of `controller` on `step`, seed 1, over its first
+/// `duration_s` [m] (the reference and the episode are those of the whole scenario).
+fn benchmark_rms_m(controller: &str, duration_s: f64) -> f64 {
+    let suite = valveless_bench::suite::Suite::load("thesis-v1").unwrap();
+    let mut step = suite.scenario("step").unwrap().scenario.clone();
+    step.duration_s = duration_s;
+    let (result, _) = valveless_bench::bench::run_scenario("step", &step, controller, 1);
+    assert!(!result.failed, "{result:?}");
+    result.metrics.rms_error_m
+}
+
+#[test]
+fn the_top_of_a_leaderboard_tracks_the_step_within_10_percent_of_the_benchmark() {
+    // A results file ranking `p` and `pd` on the step (seed 1), as `valveless bench --json` writes.
+    let dir = scratch("leaderboard");
+    let suite = valveless_bench::suite::Suite::load("thesis-v1").unwrap();
+    let step = suite.scenario("step").unwrap();
+    let runs: Vec<_> = ["p", "pd"]
+        .iter()
+        .map(|c| valveless_bench::bench::run_scenario("step", &step.scenario, c, 1).0)
+        .collect();
+    let leaderboard = valveless_bench::bench::rank_with(&runs, &["step".into()]);
+    let top = leaderboard[0].controller.clone();
+    let results = valveless_bench::bench::Results {
+        schema: valveless_bench::bench::RESULTS_SCHEMA.into(),
+        tool_version: "test".into(),
+        suite: suite.info(),
+        seeds: vec![1],
+        presets: vec![("step".into(), "testbed".into())],
+        runs,
+        leaderboard,
+        wall_time_s: 0.0,
+    };
+    let file = dir.join("results.json");
+    std::fs::write(&file, serde_json::to_string(&results).unwrap()).unwrap();
+
+    let (plant_bus, controller_bus) = buses();
+    // The whole 15 s episode; the controller outlives it and goes safe when the plant stops.
+    let p = plant(&plant_bus, 15.0, "");
+    let c = spawn(
+        CONTROLLER,
+        &[
+            "--from-leaderboard",
+            file.to_str().unwrap(),
+            "--reference",
+            "scenario:step",
+            "--bus",
+            &controller_bus,
+            "--duration",
+            "16",
+            "--json",
+        ],
+    );
+    let (p, c) = (summary(p, Duration::from_secs(40)), summary(c, Duration::from_secs(40)));
+    assert_eq!(c["controller"], top.as_str());
+    assert_eq!(p["periods"], 750, "the whole episode");
+    assert!(p["failure"].is_null(), "{}", p["failure"]);
+    let (deployed, benchmark) = (p["rms_error_m"].as_f64().unwrap(), benchmark_rms_m(&top, 15.0));
+    println!(
+        "{top}: deployed RMS {:.4} mm, benchmark {:.4} mm; held periods {}, late periods {}",
+        deployed * 1e3,
+        benchmark * 1e3,
+        p["held_periods"],
+        p["late_periods"]
+    );
+    assert!(
+        (deployed - benchmark).abs() <= 0.1 * benchmark,
+        "deployed {deployed} m vs benchmark {benchmark} m"
+    );
+    assert_eq!(p["nonzero_pump_outside_run"], 0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn dropped_frames_are_counted_and_each_trip_is_a_sensor_timeout_that_recovers() {
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 7.0, "drop=0.05");
+    let c = controller(&controller_bus, 6.0, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let dropped = p["injected"]["dropped"].as_u64().unwrap();
+    let counter = c["faults"]["counter"].as_u64().unwrap();
+    // The frame after a lost one skips an alive counter: rejected and counted.
+    assert!(
+        dropped > 20 && counter > 0 && counter <= dropped,
+        "dropped {dropped}, counter faults {counter}"
+    );
+    assert_eq!(
+        (c["faults"]["crc"].as_u64(), c["faults"]["range"].as_u64()),
+        (Some(0), Some(0))
+    );
+    let t = transitions(&c);
+    assert_eq!(t.first(), Some(&("run".to_string(), "none".to_string())));
+    assert_eq!(t.last(), Some(&("safe".to_string(), "shutdown".to_string())));
+    for (to, reason) in &t[1..t.len() - 1] {
+        assert!(
+            (to == "safe" && reason == "sensor_timeout") || (to == "run" && reason == "none"),
+            "{t:?}"
+        );
+    }
+    assert!(c["run_ticks"].as_u64().unwrap() > 100, "{}", c["run_ticks"]);
+    assert_eq!(p["nonzero_pump_outside_run"], 0, "the safe command in every safe tick");
+}
+
+#[test]
+fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
+    // Sparse corruption: every corrupted frame fails its CRC (and the next of its message then
+    // skips a counter); the loop runs on.
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 5.0, "corrupt=0.02");
+    // The controller outlives the plant, so it sees every frame the plant sent.
+    let c = controller(&controller_bus, 6.5, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let corrupted = p["injected"]["corrupted"].as_u64().unwrap();
+    let f = &c["faults"];
+    assert!(corrupted > 5, "{corrupted}");
+    assert_eq!(f["crc"].as_u64(), Some(corrupted), "each corrupted frame fails its CRC");
+    let counter = f["counter"].as_u64().unwrap();
+    assert!(
+        counter <= corrupted && counter + 3 >= corrupted,
+        "{counter} counter faults"
+    );
+    let heard = p["last_status"]["crc_faults"].as_u64().unwrap();
+    assert!(heard > 0 && heard <= corrupted, "the heartbeat counts them: {heard}");
+    assert_eq!(transitions(&c)[0], ("run".to_string(), "none".to_string()));
+
+    // Persistent corruption: three rejections of one message in a row send it safe.
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 4.0, "corrupt=0.6");
+    let c = controller(&controller_bus, 3.0, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let t = transitions(&c);
+    assert_eq!(&t[..2], pair(&[("run", "none"), ("safe", "frame_faults")]), "{t:?}");
+    assert!(
+        heartbeat(&p).contains(&("safe".into(), "frame_faults".into())),
+        "{:?}",
+        heartbeat(&p)
+    );
+    assert_eq!(p["nonzero_pump_outside_run"], 0);
+}
+
+#[test]
+fn delayed_frames_are_late_but_valid_and_do_not_trip_the_timeout() {
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 5.0, "delay-ms=30");
+    let c = controller(&controller_bus, 4.0, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    assert_eq!(transitions(&c), pair(&[("run", "none"), ("safe", "shutdown")]));
+    let f = &c["faults"];
+    assert_eq!(
+        (f["crc"].as_u64(), f["counter"].as_u64(), f["timeouts"].as_u64()),
+        (Some(0), Some(0), Some(0))
+    );
+    assert!(p["failure"].is_null());
+}
+
+#[test]
+fn a_stalled_plant_sends_the_controller_safe_within_a_period_of_the_timeout_and_it_recovers() {
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 5.0, "stall-at-s=2,stall-for-s=1");
+    let c = controller(&controller_bus, 4.5, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let beats = p["heartbeat"].as_array().unwrap();
+    let states: Vec<(String, String)> = heartbeat(&p);
+    assert_eq!(
+        &states[..4],
+        pair(&[
+            ("init", "none"),
+            ("run", "none"),
+            ("safe", "sensor_timeout"),
+            ("run", "none")
+        ]),
+        "{states:?}"
+    );
+    // The last frames left one period before the stall; the timeout expires three periods after
+    // them, and the safe heartbeat must come within the period that follows.
+    let stall = p["stall_wall_s"].as_f64().unwrap();
+    let safe = beats[2]["wall_s"].as_f64().unwrap();
+    let after = safe - stall;
+    println!("safe heartbeat {:.1} ms after the stall", after * 1e3);
+    assert!(
+        after > 2.0 * PERIOD_S - 0.005 && after <= 3.0 * PERIOD_S + 0.005,
+        "{after} s"
+    );
+    // Recovery: the frames return at plant time 3 s; the first skips its counter, then a run of
+    // ten valid frames.
+    let back = beats[3]["plant_time_s"].as_f64().unwrap();
+    assert!(
+        (3.0 + 10.0 * PERIOD_S..3.5).contains(&back),
+        "back in run at plant time {back} s"
+    );
+    assert_eq!(p["nonzero_pump_outside_run"], 0);
+    assert_eq!(c["faults"]["timeouts"], 3, "the three sensor messages, once each");
+}
+
+#[test]
+fn a_killed_plant_sends_the_controller_safe() {
+    let (plant_bus, controller_bus) = buses();
+    let mut p = plant(&plant_bus, 10.0, "");
+    let spawned = Instant::now();
+    let c = controller(&controller_bus, 3.0, &[]);
+    std::thread::sleep(Duration::from_millis(1500));
+    p.kill().unwrap();
+    let killed_s = spawned.elapsed().as_secs_f64();
+    p.wait().unwrap();
+    let c = summary(c, Duration::from_secs(30));
+    let t = c["transitions"].as_array().unwrap();
+    let safe = t.iter().find(|t| t["to"] == "safe").unwrap_or_else(|| panic!("{t:?}"));
+    assert!(
+        safe["reason"] == "sensor_timeout" || safe["reason"] == "transport_loss",
+        "{safe}"
+    );
+    let after = safe["time_s"].as_f64().unwrap() - killed_s;
+    assert!(after < 4.0 * PERIOD_S + 0.02, "safe {after} s after the kill");
+    assert_eq!(
+        transitions(&c).last(),
+        Some(&("safe".to_string(), "shutdown".to_string()))
+    );
+}
+
+/// The controller's frames in a candump log, decoded.
+fn decoded_log(path: &Path) -> Vec<Message> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut decoder = Decoder::new(NodeIds::default());
+    text.lines()
+        .map(|line| parse_line(line).unwrap())
+        .filter_map(|l| decoder.decode(&l.frame).ok())
+        .collect()
+}
+
+#[test]
+fn sigterm_sends_the_safe_command_as_the_last_frames_flushes_the_log_and_exits_0() {
+    let dir = scratch("sigterm");
+    let config = dir.join("deploy.toml");
+    std::fs::write(&config, "[safe_state]\nvalve_a = 0.2\nvalve_b = 0.35\n").unwrap();
+    let log = dir.join("bus.log");
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 4.0, "");
+    let c = controller(
+        &controller_bus,
+        60.0,
+        &["--config", config.to_str().unwrap(), "--log", log.to_str().unwrap()],
+    );
+    std::thread::sleep(Duration::from_millis(2000));
+    terminate(&c);
+    let (c, p) = (summary(c, Duration::from_secs(10)), summary(p, Duration::from_secs(30)));
+    assert_eq!(transitions(&c), pair(&[("run", "none"), ("safe", "shutdown")]));
+    let messages = decoded_log(&log);
+    let n = messages.len();
+    assert!(n > 100, "{n} frames logged");
+    // The last three frames of the log are the controller's last tick: the safe command and a
+    // heartbeat in safe(shutdown).
+    assert_eq!(messages[n - 3], Message::PumpCommand { pump_current_ma: 0.0 });
+    let Message::ValveCommand { valve_a, valve_b } = messages[n - 2] else {
+        panic!("{:?}", messages[n - 2]);
+    };
+    assert!(
+        (valve_a - 0.2).abs() < 1e-4 && (valve_b - 0.35).abs() < 1e-4,
+        "{valve_a} {valve_b}"
+    );
+    let Message::Status(status) = messages[n - 1] else {
+        panic!("{:?}", messages[n - 1]);
+    };
+    assert_eq!(
+        (status.state, status.reason),
+        (ControllerState::Safe, SafeReason::Shutdown)
+    );
+    // The plant held that command to its end.
+    let held = &p["last_command"];
+    assert_eq!(held["pump_current_ma"], 0.0);
+    assert!((held["valve_a"].as_f64().unwrap() - 0.2).abs() < 1e-4);
+    assert_eq!(p["last_status"]["reason"], "shutdown");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn over_slcan_on_a_pty_pair_the_step_tracks_within_10_percent_of_the_benchmark() {
+    let modem = valveless_deploy::bus::slcan::NullModem::new().unwrap();
+    let [controller_end, plant_end] = modem.paths();
+    let p = plant(&format!("slcan:{plant_end}"), 6.0, "");
+    let c = controller(&format!("slcan:{controller_end}"), 7.0, &[]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    assert_eq!(p["periods"], 300);
+    let (deployed, benchmark) = (p["rms_error_m"].as_f64().unwrap(), benchmark_rms_m("pd", 6.0));
+    println!(
+        "slcan: deployed RMS {:.4} mm, benchmark {:.4} mm",
+        deployed * 1e3,
+        benchmark * 1e3
+    );
+    assert!(
+        (deployed - benchmark).abs() <= 0.1 * benchmark,
+        "deployed {deployed} m vs benchmark {benchmark} m"
+    );
+    let f = &c["faults"];
+    assert_eq!(
+        (f["crc"].as_u64(), f["counter"].as_u64()),
+        (Some(0), Some(0)),
+        "a clean line: {f}"
+    );
+    assert_eq!(c["malformed_input"], 0);
+}
