@@ -16,22 +16,18 @@ recomputed here bit by bit, independently of the Rust table-driven one.
 from __future__ import annotations
 
 import json
-import os
-import pty
 import random
 import select
 import socket
 import struct
 import subprocess
-import threading
-import tty
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import can
 import cantools
 import pytest
+from conftest import crc8_sae_j1850, frame_crc
 
 ROOT = Path(__file__).resolve().parents[2]
 DBC_PATH = ROOT / "deploy" / "valveless.dbc"
@@ -66,22 +62,6 @@ RUST_NAMES: dict[str, tuple[str, dict[str, str]]] = {
     ),
 }
 HEADER = ("crc", "alive_counter")
-
-
-def crc8_sae_j1850(data: bytes) -> int:
-    """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF), bit by bit."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
-def frame_crc(frame_id: int, data: bytes) -> int:
-    """The CRC byte: over the data ID (the PGN, low byte first) and bytes 1-7."""
-    pgn = (frame_id >> 8) & 0xFFFF
-    return crc8_sae_j1850(pgn.to_bytes(2, "little") + data[1:])
 
 
 def test_the_independent_crc_matches_the_catalogue_check_value() -> None:
@@ -376,34 +356,6 @@ def test_crc_and_counter_faults_of_cantools_frames_are_rejected_by_the_rust_deco
 
 # ------------------------------------------------------------------------------------------------
 # slcan with python-can, candump log with python-can's LogReader
-
-
-@pytest.fixture
-def null_modem() -> Iterator[tuple[str, str]]:
-    """Two ptys joined like a null-modem cable by a thread copying between their masters."""
-    ends = [pty.openpty() for _ in range(2)]
-    for _, slave in ends:
-        tty.setraw(slave)
-    masters = [master for master, _ in ends]
-    stop = threading.Event()
-
-    def copy() -> None:
-        while not stop.is_set():
-            ready, _, _ = select.select(masters, [], [], 0.05)
-            for fd in ready:
-                data = os.read(fd, 4096)
-                os.write(masters[1 - masters.index(fd)], data)
-
-    thread = threading.Thread(target=copy, daemon=True)
-    thread.start()
-    try:
-        yield os.ttyname(ends[0][1]), os.ttyname(ends[1][1])
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        for master, slave in ends:
-            os.close(master)
-            os.close(slave)
 
 
 class BusPeer:

@@ -8,66 +8,23 @@ sensors arrive, commands the pump, and falls back to the safe state (0 mA) when 
 from __future__ import annotations
 
 import json
-import os
-import pty
-import select
 import subprocess
-import threading
 import time
-import tty
-from collections.abc import Iterator
 from pathlib import Path
 
 import can
 import cantools
 import pytest
+from conftest import frame_crc
 
 ROOT = Path(__file__).resolve().parents[2]
 DBC = cantools.database.load_file(ROOT / "deploy" / "valveless.dbc")
 PERIOD_S = 0.02
 
 
-def crc8_sae_j1850(data: bytes) -> int:
-    """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF), bit by bit."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
-
-
 def with_crc(frame_id: int, data: bytes) -> bytes:
-    """The frame with its CRC byte: over the data ID (the PGN, low byte first) and bytes 1-7."""
-    pgn = (frame_id >> 8) & 0xFFFF
-    return bytes([crc8_sae_j1850(pgn.to_bytes(2, "little") + data[1:])]) + data[1:]
-
-
-@pytest.fixture
-def null_modem() -> Iterator[tuple[str, str]]:
-    """Two ptys joined like a null-modem cable by a thread copying between their masters."""
-    ends = [pty.openpty() for _ in range(2)]
-    for _, slave in ends:
-        tty.setraw(slave)
-    masters = [master for master, _ in ends]
-    stop = threading.Event()
-
-    def copy() -> None:
-        while not stop.is_set():
-            ready, _, _ = select.select(masters, [], [], 0.05)
-            for fd in ready:
-                os.write(masters[1 - masters.index(fd)], os.read(fd, 4096))
-
-    thread = threading.Thread(target=copy, daemon=True)
-    thread.start()
-    try:
-        yield os.ttyname(ends[0][1]), os.ttyname(ends[1][1])
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        for master, slave in ends:
-            os.close(master)
-            os.close(slave)
+    """The frame with its CRC byte (recomputed here, not by the Rust codec)."""
+    return bytes([frame_crc(frame_id, data)]) + data[1:]
 
 
 @pytest.fixture(scope="module")
