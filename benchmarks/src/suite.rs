@@ -472,8 +472,8 @@ mod tests {
 
     #[test]
     fn no_two_thesis_scenarios_run_the_same_protocol() {
-        // `hybrid-two-sine` (Fig. 7.19) once repeated `two-sine-143kg` bit for bit: 0.5/(2π) Hz
-        // is 1/(4π) Hz. Equal episodes for one seed would rank the same protocol twice.
+        // Equal episodes for one seed would weigh one protocol twice in the score (Fig. 7.19's
+        // 0.5/(2π) Hz at 142.8 kg, for one, is `two-sine-143kg`'s 1/(4π) Hz).
         let suite = Suite::load("thesis-v1").unwrap();
         let episodes: Vec<(&str, Episode)> = suite
             .scenarios
