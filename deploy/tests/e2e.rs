@@ -115,34 +115,29 @@ fn controller(bus: &str, duration_s: f64, extra: &[&str]) -> Child {
     spawn(CONTROLLER, &args)
 }
 
-/// (state, reason) of each heartbeat change the plant heard.
-fn heartbeat(plant: &Value) -> Vec<(String, String)> {
-    plant["heartbeat"]
+/// (`key`, reason) of each entry of the summary's list `list`.
+fn with_reasons(summary: &Value, list: &str, key: &str) -> Vec<(String, String)> {
+    summary[list]
         .as_array()
         .unwrap()
         .iter()
-        .map(|h| {
+        .map(|e| {
             (
-                h["state"].as_str().unwrap().to_owned(),
-                h["reason"].as_str().unwrap().to_owned(),
+                e[key].as_str().unwrap().to_owned(),
+                e["reason"].as_str().unwrap().to_owned(),
             )
         })
         .collect()
 }
 
+/// (state, reason) of each heartbeat change the plant heard.
+fn heartbeat(plant: &Value) -> Vec<(String, String)> {
+    with_reasons(plant, "heartbeat", "state")
+}
+
 /// (to, reason) of each of the controller's transitions.
 fn transitions(controller: &Value) -> Vec<(String, String)> {
-    controller["transitions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| {
-            (
-                t["to"].as_str().unwrap().to_owned(),
-                t["reason"].as_str().unwrap().to_owned(),
-            )
-        })
-        .collect()
+    with_reasons(controller, "transitions", "to")
 }
 
 fn pair(names: &[(&str, &str)]) -> Vec<(String, String)> {
