@@ -130,7 +130,7 @@ impl ControlLoop {
         Self {
             safety: Safety::new(settings.safety, &inputs),
             encoder: Encoder::new(settings.nodes),
-            decoder: Decoder::new(settings.nodes),
+            decoder: Decoder::new(settings.nodes).with_max_counter_delta(settings.safety.max_counter_delta),
             preview: Vec::with_capacity(controller.preview_periods()),
             settings,
             controller,
@@ -474,6 +474,7 @@ impl ControlLoop {
         summary.faults = *self.safety.counts();
         summary.frames_received = self.frames_received;
         summary.foreign_frames = self.foreign_frames;
+        summary.frames_lost = self.decoder.frames_lost();
         summary.encode_errors = self.encode_errors;
         summary.compute_us = Percentiles::of(&mut compute_ns);
         summary.send_latency_us = Percentiles::of(&mut latency_ns);
@@ -540,9 +541,10 @@ impl ControlLoop {
 }
 
 /// How long before a deadline a blocking receive hands over to a precise sleep: longer than
-/// the overrun of a socket receive timeout (`SO_RCVTIMEO` is rounded up to whole kernel ticks,
-/// up to two ticks of 10 ms at HZ = 100), while sleeps run on high-resolution timers.
-pub const RECEIVE_GUARD: Duration = Duration::from_millis(21);
+/// the rounding of a receive timeout to whole milliseconds (`poll(2)`, which the SocketCAN
+/// crate's timed read uses); the UDP and slcan transports wait on `ppoll` with nanosecond
+/// timeouts, and sleeps run on high-resolution timers.
+pub const RECEIVE_GUARD: Duration = Duration::from_millis(2);
 
 /// Receives frames from `bus` into `on_frame` until `due`, never past it: blocking receives
 /// while more than [`RECEIVE_GUARD`] remains, then a sleep to `due` and a non-blocking drain
@@ -681,6 +683,9 @@ pub struct ControllerSummary {
     pub frames_sent: u64,
     /// Commands and heartbeats of other controllers received.
     pub foreign_frames: u64,
+    /// Frames lost before accepted ones, from their alive-counter steps (always 0 with the
+    /// default `safety.max_counter_delta` = 1, where such frames are rejected instead).
+    pub frames_lost: u64,
     /// Input the transport could not read as frames.
     pub malformed_input: u64,
     /// Sends refused without a transport loss.
@@ -714,6 +719,7 @@ mod tests {
                 sensor_timeout_periods: 3,
                 fault_limit: 3,
                 recovery_frames: 4,
+                max_counter_delta: 1,
             },
             reconnect: ReconnectConfig::default(),
             max_current_ma: 1800.0,

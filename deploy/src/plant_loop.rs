@@ -35,7 +35,6 @@ use valveless_bench::trace::Trace;
 use valveless_env::env::{Env, Observation};
 use valveless_env::plant::Command;
 use valveless_env::scenario::Episode;
-use valveless_env::sensors::Measurement;
 
 /// How finely the plant times the frames it receives during the episode (the heartbeat's
 /// changes in the summary).
@@ -54,8 +53,13 @@ pub struct PlantSettings {
     pub duration_s: Option<f64>,
     /// Longest wait for the controller's heartbeat in run [s].
     pub wait_s: f64,
-    /// Faults to inject on the sensor frames.
+    /// Faults to inject on the sensor frames (and set-points).
     pub faults: FaultSpec,
+    /// The largest alive-counter step accepted on received frames (`safety.max_counter_delta`).
+    pub max_counter_delta: u8,
+    /// Also play the supervisor: send the scenario's reference as PositionSetpoint frames
+    /// with each period's sensor frames (for a controller run with `--reference can`).
+    pub setpoints: bool,
 }
 
 /// One change of the controller's heartbeat, as the plant heard it.
@@ -92,7 +96,9 @@ pub struct PlantFrames {
     pub length_rejected: u64,
     /// Unknown identifiers.
     pub unknown_id: u64,
-    /// Sensor frames sent.
+    /// Frames lost before accepted ones, from their alive-counter steps.
+    pub lost: u64,
+    /// Sensor (and set-point) frames sent.
     pub sent: u64,
     /// Sends or receives the transport refused.
     pub bus_errors: u64,
@@ -176,7 +182,7 @@ impl PlantLoop {
         Self {
             injector: FaultInjector::new(settings.faults, settings.seed),
             encoder: Encoder::new(settings.nodes),
-            decoder: Decoder::new(settings.nodes),
+            decoder: Decoder::new(settings.nodes).with_max_counter_delta(settings.max_counter_delta),
             observation: *env.observation(),
             settings,
             env,
@@ -241,8 +247,14 @@ impl PlantLoop {
         false
     }
 
-    /// The sensor frames of `m`.
-    fn sensor_frames(&mut self, m: &Measurement) -> Vec<Frame> {
+    /// The sensor frames of the current observation, and its set-point if the plant plays
+    /// the supervisor.
+    fn sensor_frames(&mut self) -> Vec<Frame> {
+        let (m, r) = (self.observation.measurement, self.observation.reference);
+        let setpoint = Message::Setpoint {
+            position_m: r.position_m,
+            velocity_m_per_s: r.velocity_m_per_s,
+        };
         [
             Message::Position {
                 position_m: m.position_m,
@@ -256,6 +268,7 @@ impl PlantLoop {
             },
         ]
         .iter()
+        .chain(self.settings.setpoints.then_some(&setpoint))
         .filter_map(|message| match self.encoder.encode(message) {
             Ok(frame) => Some(frame),
             Err(e) => {
@@ -346,8 +359,7 @@ impl PlantLoop {
                     self.summary.stall_wall_s = Some(wall(now));
                     eprintln!("t={:.3} event=stall plant_time_s={time_s:.3}", wall(now));
                 }
-                let measurement = self.observation.measurement;
-                for frame in self.sensor_frames(&measurement) {
+                for frame in self.sensor_frames() {
                     // Faults act on the episode's frames, not on the wait before it.
                     let out = if t0.is_some() {
                         self.injector.apply(&frame, time_s)
@@ -433,6 +445,7 @@ impl PlantLoop {
             self.summary.failure = valveless_bench::bench::failure_of(&self.trace, &metrics);
         }
         self.summary.periods = self.trace.rows.len();
+        self.summary.frames.lost = self.decoder.frames_lost();
         self.summary.rms_error_m = metrics.rms_error_m;
         self.summary.metrics = metrics;
         self.summary.last_command = self.command;

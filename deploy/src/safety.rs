@@ -36,7 +36,7 @@
 //! In init and safe the caller sends the safe command: zero pump current (zero displacement,
 //! below the dead zone) and the configured valve openings ([`crate::config::SafeState`]).
 
-use crate::messages::{ControllerState, FrameFault, SafeReason};
+use crate::messages::{ControllerState, Decoder, FrameFault, SafeReason};
 use serde::{Deserialize, Serialize};
 
 /// The thresholds of the state machine (`[safety]` of `deploy.toml`).
@@ -51,6 +51,9 @@ pub struct SafetyConfig {
     /// R: valid frames in a row of every input needed to leave init or safe. Default 10
     /// (0.2 s at 50 Hz).
     pub recovery_frames: u32,
+    /// The largest alive-counter step accepted (E2E profile 1's `MaxDeltaCounter`), 1…14.
+    /// Default 1: a frame after a lost one is rejected; 2 accepts it when one frame was lost.
+    pub max_counter_delta: u8,
 }
 
 impl Default for SafetyConfig {
@@ -59,13 +62,22 @@ impl Default for SafetyConfig {
             sensor_timeout_periods: 3,
             fault_limit: 3,
             recovery_frames: 10,
+            max_counter_delta: 1,
         }
     }
 }
 
 impl SafetyConfig {
-    /// Checks that every threshold is at least 1; the message names the field and its value.
+    /// Checks that every threshold is at least 1 and the counter step at most 14; the message
+    /// names the field and its value.
     pub fn validate(&self) -> Result<(), String> {
+        let delta = self.max_counter_delta;
+        if !(1..=Decoder::MAX_COUNTER_DELTA).contains(&delta) {
+            return Err(format!(
+                "safety.max_counter_delta = {delta}: must be 1…{} (15 would take a stale frame for a loss)",
+                Decoder::MAX_COUNTER_DELTA
+            ));
+        }
         for (field, value) in [
             ("sensor_timeout_periods", self.sensor_timeout_periods),
             ("fault_limit", self.fault_limit),
@@ -389,6 +401,7 @@ mod tests {
         sensor_timeout_periods: 3,
         fault_limit: 3,
         recovery_frames: 5,
+        max_counter_delta: 1,
     };
 
     /// One period in which every sensor message arrives valid, except those in `missing`.

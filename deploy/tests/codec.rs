@@ -611,6 +611,48 @@ fn a_repeated_or_skipped_counter_is_rejected_and_the_next_frame_in_sequence_acce
 }
 
 #[test]
+fn a_max_counter_delta_accepts_that_many_steps_counts_the_lost_frames_and_never_a_step_back() {
+    let mut encoder = Encoder::new(NodeIds::default());
+    let mut decoder = Decoder::new(NodeIds::default()).with_max_counter_delta(3);
+    let frames: Vec<Frame> = (0..20).map(|i| pump_frame(&mut encoder, f64::from(i))).collect();
+    assert!(decoder.decode(&frames[0]).is_ok());
+    // Steps of 1, 2 and 3 pass (0 and 1 frames lost, then 2)...
+    for k in [1, 3, 6] {
+        assert!(decoder.decode(&frames[k]).is_ok(), "counter {k}");
+    }
+    assert_eq!(decoder.frames_lost(), 3);
+    // ... a step of 4 does not, nor a step back (a delta of 15), nor a repeat.
+    assert_eq!(
+        decoder.decode(&frames[10]),
+        Err(FrameFault::SkippedCounter {
+            message: "PumpCommand",
+            expected: 7,
+            got: 10
+        })
+    );
+    assert!(matches!(
+        decoder.decode(&frames[9]),
+        Err(FrameFault::SkippedCounter { .. })
+    ));
+    assert!(matches!(
+        decoder.decode(&frames[9]),
+        Err(FrameFault::RepeatedCounter { .. })
+    ));
+    assert_eq!(decoder.frames_lost(), 3, "rejected frames count no loss");
+    // Across the wrap from 15 to 0: counter 9 → 16 (= 0) is a step of 7, too far; 16 → 18 passes.
+    assert!(decoder.decode(&frames[16]).is_err());
+    assert!(decoder.decode(&frames[18]).is_ok());
+    assert_eq!(decoder.frames_lost(), 4);
+    // The tolerance is clamped to 1…14.
+    let mut strict = Decoder::new(NodeIds::default()).with_max_counter_delta(0);
+    assert!(strict.decode(&frames[0]).is_ok());
+    assert!(strict.decode(&frames[2]).is_err());
+    let mut widest = Decoder::new(NodeIds::default()).with_max_counter_delta(200);
+    assert!(widest.decode(&frames[15]).is_ok());
+    assert!(widest.decode(&frames[14]).is_err(), "15 steps ahead is one step back");
+}
+
+#[test]
 fn the_first_frame_after_new_or_reset_is_accepted_whatever_its_counter() {
     let mut encoder = Encoder::new(NodeIds::default());
     for _ in 0..9 {

@@ -248,6 +248,87 @@ fn dropped_frames_are_counted_and_each_trip_is_a_sensor_timeout_that_recovers() 
 }
 
 #[test]
+fn with_a_counter_tolerance_of_two_a_single_lost_frame_is_counted_lost_not_rejected() {
+    let dir = scratch("counter-delta");
+    let config = dir.join("deploy.toml");
+    std::fs::write(&config, "[safety]\nmax_counter_delta = 2\n").unwrap();
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 5.0, "drop=0.05");
+    // The controller outlives the plant, so it sees every frame the plant sent.
+    let c = controller(&controller_bus, 6.5, &["--config", config.to_str().unwrap()]);
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let dropped = p["injected"]["dropped"].as_u64().unwrap();
+    let (lost, counter) = (
+        c["frames_lost"].as_u64().unwrap(),
+        c["faults"]["counter"].as_u64().unwrap(),
+    );
+    // Only two or more losses in a row of one message (p ≈ 0.05² per frame) still skip too far;
+    // a loss among the last frames of a message is followed by none that would count it.
+    assert!(dropped > 20, "{dropped}");
+    assert!(
+        lost + 2 * counter <= dropped && lost + 4 * counter + 3 >= dropped,
+        "dropped {dropped}: {lost} counted lost, {counter} rejected"
+    );
+    assert!(counter * 5 < lost, "{counter} rejected against {lost} lost");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_supervisor_on_the_bus_sets_the_reference_and_the_step_tracks_as_in_the_benchmark() {
+    // The plant also sends the step's reference as PositionSetpoint frames; the controller
+    // tracks the latest set-point (`--reference can`) and monitors it as an input.
+    let (plant_bus, controller_bus) = buses();
+    let duration = "8".to_string();
+    let p = spawn(
+        PLANT,
+        &[
+            "--scenario",
+            "step",
+            "--seed",
+            "1",
+            "--setpoints",
+            "--bus",
+            &plant_bus,
+            "--duration",
+            &duration,
+            "--wait-s",
+            "20",
+            "--json",
+        ],
+    );
+    let c = spawn(
+        CONTROLLER,
+        &[
+            "--controller",
+            "pd",
+            "--reference",
+            "can",
+            "--bus",
+            &controller_bus,
+            "--duration",
+            "9",
+            "--json",
+        ],
+    );
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    assert_eq!(p["periods"], 400);
+    assert_eq!(
+        transitions(&c),
+        pair(&[("run", "none"), ("safe", "sensor_timeout"), ("safe", "shutdown")])
+    );
+    assert_eq!(
+        c["transitions"][1]["input"], "position",
+        "the plant stopped: its first input times out"
+    );
+    let (deployed, benchmark) = (p["rms_error_m"].as_f64().unwrap(), benchmark_rms_m("pd", 8.0));
+    assert!(
+        (deployed - benchmark).abs() <= 0.1 * benchmark,
+        "deployed {deployed} m vs benchmark {benchmark} m"
+    );
+    assert_eq!(p["nonzero_pump_outside_run"], 0);
+}
+
+#[test]
 fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
     // Sparse corruption: every corrupted frame fails its CRC (and the next of its message then
     // skips a counter); the loop runs on.

@@ -4,6 +4,7 @@
 //! ```text
 //! valveless-plant --scenario step --seed 1 --bus udp:127.0.0.1:20000=127.0.0.1:20001 --json
 //! valveless-plant --scenario two-sine-82kg --faults drop=0.05,corrupt=0.01,stall-at-s=10 --bus …
+//! valveless-plant --scenario step --setpoints --bus …   # with valveless-controller --reference can
 //! ```
 //!
 //! Exit status: 0 after a run (including a run the benchmark would count as failed: see the
@@ -48,7 +49,11 @@ struct Cli {
     /// Longest wait for the controller's heartbeat in run [s].
     #[arg(long, default_value_t = 30.0)]
     wait_s: f64,
-    /// Deployment configuration (its node ids).
+    /// Also play the supervisor: send the scenario's reference as PositionSetpoint frames (for
+    /// `valveless-controller --reference can`).
+    #[arg(long)]
+    setpoints: bool,
+    /// Deployment configuration (its node ids and `safety.max_counter_delta`).
     #[arg(long, value_name = "DEPLOY_TOML")]
     config: Option<PathBuf>,
     /// Write every frame sent and received to this candump log.
@@ -131,6 +136,8 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         duration_s: cli.duration,
         wait_s: cli.wait_s,
         faults,
+        max_counter_delta: config.safety.max_counter_delta,
+        setpoints: cli.setpoints,
     };
     let log = match &cli.log {
         Some(path) => Some(CandumpLog::create(path, "can0").map_err(|e| format!("--log {}: {e}", path.display()))?),

@@ -24,9 +24,13 @@
 
 use super::{io_error, malformed, spec_error};
 use crate::frame::{Bus, BusError, Frame};
+use nix::errno::Errno;
+use nix::poll::{PollFd, PollFlags, ppoll};
+use nix::sys::time::TimeSpec;
 use std::collections::VecDeque;
 use std::io;
 use std::net::{IpAddr, SocketAddr, UdpSocket};
+use std::os::fd::AsFd;
 use std::time::{Duration, Instant};
 
 /// Protocol version of the cannelloni UDP format.
@@ -63,6 +67,7 @@ impl UdpBus {
         check_address(&spec, "REMOTE", remote, false)?;
         let socket = UdpSocket::bind(local).map_err(|e| io_error(&spec, e))?;
         let local = socket.local_addr().map_err(|e| io_error(&spec, e))?;
+        socket.set_nonblocking(true).map_err(|e| io_error(&spec, e))?;
         Ok(Self {
             socket,
             local,
@@ -98,20 +103,20 @@ impl UdpBus {
     }
 
     /// Waits up to `timeout` for one datagram from the remote and queues its frames; `false`
-    /// when none came.
+    /// when none came. The wait is a `ppoll` on a non-blocking socket: it ends within the
+    /// timer slack of `timeout`, where a socket receive timeout (`SO_RCVTIMEO`) is rounded up
+    /// to whole kernel ticks.
     fn receive_datagram(&mut self, timeout: Duration) -> Result<bool, BusError> {
         let bus = self.describe();
-        let result = if timeout.is_zero() {
-            self.socket.set_nonblocking(true).map_err(|e| io_error(&bus, e))?;
-            let result = self.socket.recv_from(&mut self.buffer[..]);
-            self.socket.set_nonblocking(false).map_err(|e| io_error(&bus, e))?;
-            result
-        } else {
-            self.socket
-                .set_read_timeout(Some(timeout))
-                .map_err(|e| io_error(&bus, e))?;
-            self.socket.recv_from(&mut self.buffer[..])
-        };
+        if !timeout.is_zero() {
+            let mut fds = [PollFd::new(self.socket.as_fd(), PollFlags::POLLIN)];
+            match ppoll(&mut fds, Some(TimeSpec::from(timeout)), None) {
+                Ok(0) | Err(Errno::EINTR) => return Ok(false),
+                Ok(_) => {}
+                Err(errno) => return Err(io_error(&bus, errno.into())),
+            }
+        }
+        let result = self.socket.recv_from(&mut self.buffer[..]);
         match result {
             Ok((len, from)) if from == self.remote => {
                 parse_packet(&self.buffer[..len], &mut self.received).map_err(|reason| malformed(&bus, reason))?;
@@ -134,7 +139,9 @@ impl Bus for UdpBus {
         self.sequence = self.sequence.wrapping_add(1);
         match self.socket.send_to(&packet, self.remote) {
             Ok(_) => Ok(()),
-            Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(()),
+            // A full socket buffer drops the datagram, as a saturated bus drops a frame: the
+            // peer's timeout and alive counter see the loss, and the loop never blocks on it.
+            Err(e) if matches!(e.kind(), io::ErrorKind::ConnectionRefused | io::ErrorKind::WouldBlock) => Ok(()),
             Err(e) => Err(io_error(&self.describe(), e)),
         }
     }

@@ -52,15 +52,37 @@ impl Encoder {
 pub struct Decoder {
     ids: [u32; 7],
     counters: [Option<u8>; 7],
+    max_counter_delta: u8,
+    frames_lost: u64,
 }
 
 impl Decoder {
-    /// A decoder for frames whose identifiers carry `nodes`' source addresses.
+    /// The largest `max_counter_delta` ([`Decoder::with_max_counter_delta`]): a delta of 15
+    /// is one step back, a stale frame, never a loss.
+    pub const MAX_COUNTER_DELTA: u8 = 14;
+
+    /// A decoder for frames whose identifiers carry `nodes`' source addresses; it accepts only
+    /// the next alive counter (a counter delta of 1).
     pub fn new(nodes: NodeIds) -> Self {
         Self {
             ids: ids(&nodes),
             counters: [None; 7],
+            max_counter_delta: 1,
+            frames_lost: 0,
         }
+    }
+
+    /// Also accepts a frame whose alive counter is up to `delta` ahead of the last accepted
+    /// one (E2E profile 1's `MaxDeltaCounter`): `delta − 1` frames may be lost in between.
+    /// `delta` is clamped to 1…[`Decoder::MAX_COUNTER_DELTA`].
+    pub fn with_max_counter_delta(mut self, delta: u8) -> Self {
+        self.max_counter_delta = delta.clamp(1, Self::MAX_COUNTER_DELTA);
+        self
+    }
+
+    /// Frames lost before accepted frames (from their counter deltas), since [`Decoder::new`].
+    pub fn frames_lost(&self) -> u64 {
+        self.frames_lost
     }
 
     /// Forgets every message's last alive counter: the next frame of each is taken as it is.
@@ -97,13 +119,15 @@ impl Decoder {
                     counter,
                 });
             }
-            if counter != expected {
+            let delta = counter.wrapping_sub(last) & 0x0F;
+            if delta > self.max_counter_delta {
                 return Err(FrameFault::SkippedCounter {
                     message: spec.name,
                     expected,
                     got: counter,
                 });
             }
+            self.frames_lost += u64::from(delta - 1);
         }
         let word = u64::from_le_bytes(frame.data);
         let mut values = [0.0; MAX_SIGNALS];

@@ -27,9 +27,11 @@
 //! [`Encoder`] advances by one per encoded frame of each message (15 wraps to 0). The
 //! [`Decoder`] checks, in this order: a known identifier (from the configured node ids), length
 //! 8, the CRC, the counter against the last frame of that message whose CRC passed (a repeat
-//! or a jump is a fault; the first frame after [`Decoder::new`] or [`Decoder::reset`] is taken
-//! as it is, and after a jump the new counter is the reference, so a single lost frame costs
-//! one rejected frame, not a stream of them), then every signal's range.
+//! is a fault, and so is a jump past the configured `max_counter_delta`, 1 by default: every
+//! lost frame makes the next one a fault; the first frame after [`Decoder::new`] or
+//! [`Decoder::reset`] is taken as it is, and after a jump the new counter is the reference, so
+//! a single lost frame costs one rejected frame, not a stream of them), then every signal's
+//! range.
 //!
 //! **Quantization**: encoding subtracts the offset, divides by the factor and rounds to the
 //! nearest integer (half away from zero), so a decoded value is within half a factor of the
@@ -275,7 +277,8 @@ pub enum FrameFault {
         /// The repeated counter.
         counter: u8,
     },
-    /// The alive counter is not the last accepted one plus 1 (mod 16).
+    /// The alive counter is further ahead of the last accepted one than the decoder accepts
+    /// (by default: not the last plus 1, mod 16).
     #[error("{message}: alive counter {got}, expected {expected}")]
     SkippedCounter {
         /// The DBC message name.
