@@ -339,7 +339,7 @@ fn vl_pump_damps_the_pressure_ripple_on_the_backhoe_preset() {
 
 #[test]
 fn every_controller_runs_on_every_preset_with_finite_commands() {
-    // Issue 4 "Done when": all controllers run on all presets without diverging. Each
+    // Every controller must run on every preset without diverging (DESIGN §3). Each
     // controller (alone and composed with the inner loops) on a testbed, ch3 and backhoe
     // scenario: the episode completes, every command, diagnostic and state stays finite and
     // the rod stays within the stroke.

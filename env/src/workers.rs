@@ -3,7 +3,7 @@
 //!
 //! A step of 64 environments lasts about 110 µs on two cores, so what a pool costs per step
 //! counts. Here a step is a counter the workers watch: starting one is a store, which the other
-//! worker sees 0.7–0.9 µs later (1.7–2.5 µs with the rayon pool used before), and joining it is
+//! worker sees 0.7–0.9 µs later (a rayon pool's wake-up takes 1.7–2.5 µs here), and joining it is
 //! a load the caller spins on until the workers' parts are done.
 //!
 //! **Waiting between steps.** A worker that finished its part watches for the next step,
