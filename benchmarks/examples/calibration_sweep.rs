@@ -59,8 +59,8 @@ fn run() -> Result<(), String> {
                 field.set(p, *value);
             }
         };
-        let t52 = reproduce_with("table-5.2", seed, &adjust)?;
-        let t53 = reproduce_with("table-5.3", seed, &adjust)?;
+        let t52 = reproduce_with("table-5.2", seed, &adjust).map_err(|e| e.to_string())?;
+        let t53 = reproduce_with("table-5.3", seed, &adjust).map_err(|e| e.to_string())?;
         let at_61 = t53
             .rows
             .iter()

@@ -31,6 +31,7 @@
 //! listed by name. Compute times are measured apart and never enter the score, so results other
 //! than `compute_ns_per_update` are identical on any thread count.
 
+use crate::error::BenchError;
 use crate::metrics::{Metrics, compute};
 use crate::runner::run_episode;
 use crate::suite::{Suite, SuiteInfo};
@@ -116,30 +117,111 @@ pub struct Results {
     pub wall_time_s: f64,
 }
 
+impl Results {
+    /// Reads a results file (`valveless bench --json`).
+    pub fn load(path: &std::path::Path) -> Result<Self, BenchError> {
+        let text = std::fs::read_to_string(path).map_err(|e| BenchError::io(path, "read", e))?;
+        Self::from_json_str(&text, &path.display().to_string())
+    }
+
+    /// Parses a results file; `origin` names it in errors. A file of another schema is refused
+    /// by its `schema` before anything else is read; any other error names the field (`runs[3].
+    /// metrics.rms_error_m`) or, for broken JSON, the line and column.
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Self, BenchError> {
+        let bad = |reason: String| BenchError::Results {
+            origin: origin.into(),
+            reason,
+        };
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        match value.get("schema") {
+            Some(serde_json::Value::String(s)) if s == RESULTS_SCHEMA => {}
+            Some(other) => return Err(bad(format!("field `schema` = {other}: expected \"{RESULTS_SCHEMA}\""))),
+            None => {
+                return Err(bad(format!(
+                    "missing field `schema`: not a results file ({RESULTS_SCHEMA})"
+                )));
+            }
+        }
+        serde_path_to_error::deserialize(value).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            if path == "." {
+                bad(format!("not a results file: {inner}"))
+            } else {
+                bad(format!("field `{path}`: {inner}"))
+            }
+        })
+    }
+}
+
+/// Merges result files in order for one ranking: a later file's run replaces an earlier run of
+/// the same (controller, scenario, seed); the scenario order is that of first appearance. Files
+/// of different suites or suite versions are refused (they ran other scenarios or another
+/// plant).
+pub fn merge_results(files: &[(String, Results)]) -> Result<(Vec<RunResult>, Vec<String>), BenchError> {
+    let mut runs: Vec<RunResult> = Vec::new();
+    let mut order: Vec<String> = Vec::new();
+    let Some((first, expected)) = files.first() else {
+        return Ok((runs, order));
+    };
+    for (path, r) in files {
+        if (&r.suite.name, &r.suite.version) != (&expected.suite.name, &expected.suite.version) {
+            return Err(BenchError::MixedSuites {
+                path: path.clone(),
+                suite: format!("`{}` v{}", r.suite.name, r.suite.version),
+                first: first.clone(),
+                first_suite: format!("`{}` v{}", expected.suite.name, expected.suite.version),
+                tool: env!("CARGO_PKG_VERSION"),
+            });
+        }
+        for (scenario, _) in &r.presets {
+            if !order.contains(scenario) {
+                order.push(scenario.clone());
+            }
+        }
+        for run in &r.runs {
+            runs.retain(|x| !(x.controller == run.controller && x.scenario == run.scenario && x.seed == run.seed));
+            runs.push(run.clone());
+        }
+    }
+    Ok((runs, order))
+}
+
 /// Most seeds one benchmark runs per (controller, scenario) (a guard against a typo such as
 /// `--seeds 1..10000000`).
 pub const MAX_SEEDS: usize = 100_000;
 
 /// The seeds of `--seeds`: a count `n` (seeds 1…n), an inclusive range `a..b` (also written
 /// `a..=b`: a, a + 1, …, b) or a comma-separated list of seeds and ranges (`1,7,9`, `1..3,9`).
-/// An error names the offending part and the rule it breaks (a count of 0, an empty bound, a
-/// reversed range, something that is not a whole number, a seed given twice, more than
-/// [`MAX_SEEDS`]); the command line adds the flag and the whole value.
-pub fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
+/// An error ([`BenchError::Seeds`]) names the offending part and the rule it breaks (a count of
+/// 0, an empty bound, a reversed range, something that is not a whole number, a seed given
+/// twice, more than [`MAX_SEEDS`]); the command line adds the flag and the whole value.
+pub fn parse_seeds(text: &str) -> Result<Vec<u64>, BenchError> {
     let text = text.trim();
-    let number = |s: &str| -> Result<u64, String> {
+    let bad = |part: &str, reason: String| BenchError::Seeds {
+        part: if part.trim().is_empty() {
+            text.to_owned()
+        } else {
+            part.trim().to_owned()
+        },
+        reason,
+    };
+    let number = |s: &str, item: &str| -> Result<u64, BenchError> {
         let s = s.trim();
         if s.is_empty() {
-            return Err("a seed or range bound is missing".into());
+            return Err(bad(item, "a seed or range bound is missing".into()));
         }
         s.parse::<u64>()
-            .map_err(|_| format!("`{s}` is not a seed (a whole number 0…{})", u64::MAX))
+            .map_err(|_| bad(s, format!("not a seed (a whole number 0…{})", u64::MAX)))
     };
-    let too_many = || format!("more than {MAX_SEEDS} seeds");
+    let too_many = || bad(text, format!("more than {MAX_SEEDS} seeds"));
     if !text.contains([',', '.']) {
-        let count = number(text)?;
+        let count = number(text, text)?;
         if count == 0 {
-            return Err("a count must be at least 1 (a range such as 0..4 starts at 0)".into());
+            return Err(bad(
+                text,
+                "a count must be at least 1 (a range such as 0..4 starts at 0)".into(),
+            ));
         }
         if count > MAX_SEEDS as u64 {
             return Err(too_many());
@@ -150,16 +232,20 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
     for item in text.split(',') {
         let (from, to) = match item.split_once("..") {
             Some((from, to)) => {
-                let (from, to) = (number(from)?, number(to.trim_start().strip_prefix('=').unwrap_or(to))?);
+                let (from, to) = (
+                    number(from, item)?,
+                    number(to.trim_start().strip_prefix('=').unwrap_or(to), item)?,
+                );
                 if to < from {
-                    return Err(format!(
-                        "the range {from}..{to} is reversed (ranges are inclusive and go up: {to}..{from})"
+                    return Err(bad(
+                        item,
+                        format!("the range is reversed (ranges are inclusive and go up: {to}..{from})"),
                     ));
                 }
                 (from, to)
             }
             None => {
-                let seed = number(item)?;
+                let seed = number(item, item)?;
                 (seed, seed)
             }
         };
@@ -171,7 +257,7 @@ pub fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
     let mut sorted = seeds.clone();
     sorted.sort_unstable();
     if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
-        return Err(format!("seed {} is given twice", w[0]));
+        return Err(bad(&w[0].to_string(), "the seed is given twice".into()));
     }
     Ok(seeds)
 }
@@ -186,21 +272,23 @@ pub fn describe_seeds(seeds: &[u64]) -> String {
     }
 }
 
-/// Expands `all` and checks every controller name up front.
-pub fn resolve_controllers(list: &str) -> Result<Vec<String>, String> {
+/// Expands `all` and checks every controller of the comma-separated `list` up front (each is
+/// built once for the testbed prior: an unknown name or an unreadable policy export is an
+/// error here, not a failed run).
+pub fn resolve_controllers(list: &str) -> Result<Vec<String>, BenchError> {
     let mut out = Vec::new();
     for spec in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         if spec == "all" {
             out.extend(classical_controllers());
             continue;
         }
-        let prior = valveless_env::config::preset("testbed").map_err(|e| e.to_string())?;
-        make(spec, &prior, &serde_json::Value::Null).map_err(|e| e.to_string())?;
+        let prior = valveless_env::config::preset("testbed")?;
+        make(spec, &prior, &serde_json::Value::Null)?;
         out.push(spec.to_owned());
     }
     out.dedup();
     if out.is_empty() {
-        return Err("no controllers given (e.g. --controllers all or p,p+vl)".into());
+        return Err(BenchError::NoControllers { list: list.into() });
     }
     Ok(out)
 }
@@ -305,6 +393,19 @@ pub fn run_one(suite: &Suite, controller: &str, scenario_index: usize, seed: u64
 /// its trace (none if the episode or the controller could not be built); failures are recorded
 /// in the result, never panics.
 pub fn run_scenario(name: &str, scenario: &Scenario, controller: &str, seed: u64) -> (RunResult, Option<Trace>) {
+    run_scenario_with(name, scenario, controller, &serde_json::Value::Null, seed)
+}
+
+/// [`run_scenario`] with the controller built from `config` (its JSON configuration, as
+/// [`make`] takes it; `Null` for the registry defaults): the same episode, metrics, failure rule
+/// and score, e.g. for tuning a controller's gains.
+pub fn run_scenario_with(
+    name: &str,
+    scenario: &Scenario,
+    controller: &str,
+    config: &serde_json::Value,
+    seed: u64,
+) -> (RunResult, Option<Trace>) {
     let mut result = RunResult {
         controller: controller.into(),
         scenario: name.into(),
@@ -322,7 +423,7 @@ pub fn run_scenario(name: &str, scenario: &Scenario, controller: &str, seed: u64
         }
     };
     let params = episode.params;
-    let mut c = match make(controller, &episode.nominal, &serde_json::Value::Null) {
+    let mut c = match make(controller, &episode.nominal, config) {
         Ok(c) => c,
         Err(e) => {
             result.failure = Some(e.to_string());
@@ -638,6 +739,58 @@ mod tests {
         assert_eq!(smoothness_factor(0.0, 0.0), 1.0, "no chatter, no penalty");
     }
 
+    fn results(version: &str, runs: Vec<RunResult>) -> Results {
+        Results {
+            schema: RESULTS_SCHEMA.into(),
+            tool_version: "0".into(),
+            suite: SuiteInfo {
+                name: "s".into(),
+                version: version.into(),
+                origin: "s.toml".into(),
+            },
+            seeds: vec![1],
+            presets: vec![("s1".into(), "testbed".into()), ("s2".into(), "testbed".into())],
+            leaderboard: rank_with(&runs, &["s1".into(), "s2".into()]),
+            runs,
+            wall_time_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn results_files_round_trip_and_errors_name_the_file_and_field() {
+        let r = results("1", vec![run("a", "s1", 50.0, false)]);
+        let text = serde_json::to_string(&r).unwrap();
+        assert_eq!(Results::from_json_str(&text, "r.json").unwrap(), r);
+        let other = text.replace(RESULTS_SCHEMA, "valveless.suite/1");
+        let e = Results::from_json_str(&other, "r.json").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "r.json: field `schema` = \"valveless.suite/1\": expected \"valveless.results/1\""
+        );
+        let bad_seed = text.replace("\"seed\":1", "\"seed\":\"one\"");
+        let e = Results::from_json_str(&bad_seed, "r.json").unwrap_err().to_string();
+        assert!(e.starts_with("r.json: field `runs[0].seed`: invalid type"), "{e}");
+        let e = Results::from_json_str(&text[..40], "r.json").unwrap_err().to_string();
+        assert!(e.starts_with("r.json: not JSON") && e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn merged_results_keep_the_last_run_of_a_cell_and_refuse_other_suite_versions() {
+        let first = results("1", vec![run("a", "s1", 50.0, false), run("a", "s2", 10.0, false)]);
+        let rerun = results("1", vec![run("a", "s2", 30.0, false)]);
+        let (runs, order) = merge_results(&[("1.json".into(), first.clone()), ("2.json".into(), rerun)]).unwrap();
+        assert_eq!(order, ["s1", "s2"]);
+        assert_eq!(
+            rank_with(&runs, &order)[0].score,
+            40.0,
+            "(50 + 30) / 2: the rerun replaced 10"
+        );
+        let e = merge_results(&[("1.json".into(), first), ("old.json".into(), results("0.9", vec![]))])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("old.json: suite `s` v0.9, but 1.json has `s` v1"), "{e}");
+    }
+
     #[test]
     fn seeds_are_a_count_an_inclusive_range_or_a_list() {
         assert_eq!(parse_seeds("5").unwrap(), [1, 2, 3, 4, 5], "a count, as before");
@@ -660,16 +813,17 @@ mod tests {
             ("..5", "missing"),
             ("1,,3", "missing"),
             ("105..101", "reversed"),
-            ("abc", "`abc` is not a seed"),
-            ("-3", "`-3` is not a seed"),
-            ("2.5", "`2.5` is not a seed"),
-            ("1..x", "`x` is not a seed"),
-            ("1,2,1", "seed 1 is given twice"),
-            ("1..3,2", "seed 2 is given twice"),
+            ("abc", "`abc`: not a seed"),
+            ("-3", "`-3`: not a seed"),
+            ("2.5", "`2.5`: not a seed"),
+            ("1..x", "`x`: not a seed"),
+            ("1,2,1", "`1`: the seed is given twice"),
+            ("1..3,2", "`2`: the seed is given twice"),
+            ("105..101", "`105..101`: the range is reversed"),
             ("1000000", "more than"),
             ("0..18446744073709551615", "more than"),
         ] {
-            let e = parse_seeds(text).unwrap_err();
+            let e = parse_seeds(text).unwrap_err().to_string();
             assert!(e.contains(needle), "{text}: {e}");
         }
     }

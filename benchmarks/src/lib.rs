@@ -9,13 +9,26 @@
 //! - [`metrics`]: the benchmark metrics of DESIGN §6, defined once;
 //! - [`reproduce`]: the reproductions `table-5.2` and `table-5.3`;
 //! - [`suite`]: benchmark suites as versioned data files;
-//! - [`plot`]: SVG plots (time series and the pressure plane).
+//! - [`plot`]: SVG plots (time series and the pressure plane);
+//! - [`export`]: an episode's trace as CSV or JSON (`valveless show --csv/--json`);
+//! - [`output`]: writing output files atomically;
+//! - [`error`]: the crate's one error type, [`BenchError`].
 
 pub mod bench;
 pub mod criteria;
+pub mod error;
+pub mod export;
 pub mod metrics;
+pub mod output;
 pub mod plot;
 pub mod reproduce;
 pub mod runner;
 pub mod suite;
 pub mod trace;
+
+pub use error::BenchError;
+
+/// The guide to writing a controller (`docs/controllers.md`): its examples run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../docs/controllers.md")]
+pub struct ControllerGuide;

@@ -3,10 +3,12 @@
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use valveless_bench::BenchError;
 use valveless_bench::bench::{
-    Results, describe_seeds, leaderboard_markdown, parse_seeds, rank_with, resolve_controllers, run_one, run_suite,
-    runs_csv, scenario_markdown, seed_overlap_warnings,
+    Results, describe_seeds, leaderboard_markdown, merge_results, parse_seeds, rank_with, resolve_controllers, run_one,
+    run_suite, runs_csv, scenario_markdown, seed_overlap_warnings,
 };
+use valveless_bench::export::EpisodeTable;
 use valveless_bench::plot::write_episode_svgs;
 use valveless_bench::reproduce::{REPRODUCTIONS, format_table, reproduce, to_json};
 use valveless_bench::suite::Suite;
@@ -96,6 +98,15 @@ enum Command {
         /// Write SVG plots (tracking, command, pressures, pressure plane) into this directory.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Write the episode's trace to this CSV file: one row per control period (time,
+        /// reference, true and measured states, commands, the controller's diagnostics), units
+        /// in the column names.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
+        /// Write the same trace to this JSON file (pandas' Table Schema layout, with the run's
+        /// metadata and the columns' units): `pandas.read_json(FILE, orient="table", precise_float=True)`.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
     },
 }
 
@@ -104,7 +115,7 @@ enum Command {
 struct SeedList(Vec<u64>);
 
 /// clap's parser for `--seeds`; clap's message names the flag and the value.
-fn seed_list(text: &str) -> Result<SeedList, String> {
+fn seed_list(text: &str) -> Result<SeedList, BenchError> {
     parse_seeds(text).map(SeedList)
 }
 
@@ -118,7 +129,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<(), String> {
+fn run(cli: Cli) -> Result<(), BenchError> {
     match cli.command {
         Command::Reproduce { name, json, plot, seed } => {
             let names: Vec<&str> = if name == "all" {
@@ -138,7 +149,7 @@ fn run(cli: Cli) -> Result<(), String> {
                         let stem = format!("table-{}-{}kg", r.table, row.added_mass_kg);
                         let title = format!("Table {}, {} kg added, {}", r.table, row.added_mass_kg, r.controller);
                         write_episode_svgs(&row.trace, dir, &stem, &title)
-                            .map_err(|e| format!("{}: cannot write plots: {e}", dir.display()))?;
+                            .map_err(|e| BenchError::io(dir, "write plots", e))?;
                     }
                     if !json {
                         println!("plots written to {}", dir.display());
@@ -158,11 +169,16 @@ fn run(cli: Cli) -> Result<(), String> {
             threads,
             quiet,
         } => {
-            let suite = Suite::load(&suite).map_err(|e| e.to_string())?;
+            let suite = Suite::load(&suite)?;
             let controllers = resolve_controllers(&controllers)?;
             let SeedList(seeds) = seeds;
             for warning in seed_overlap_warnings(&controllers, &seeds) {
                 eprintln!("{warning}");
+            }
+            // An output that cannot be written is refused before the run, not after it.
+            for path in [&json, &csv, &markdown].into_iter().flatten() {
+                valveless_bench::output::prepare(path)
+                    .map_err(|e| BenchError::io(path, "create the directory of", e))?;
             }
             let pool = rayon_pool(threads)?;
             let total = controllers.len() * suite.scenarios.len() * seeds.len();
@@ -191,8 +207,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 );
             }
             if let Some(path) = json {
-                let text = serde_json::to_string_pretty(&results).map_err(|e| e.to_string())?;
-                write_atomically(&path, &text)?;
+                write_atomically(&path, &pretty_json(&results))?;
             }
             if let Some(path) = csv {
                 write_atomically(&path, &runs_csv(&results.runs))?;
@@ -226,55 +241,11 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Leaderboard { results, markdown } => {
-            let mut runs = Vec::new();
-            let mut order: Vec<String> = Vec::new();
-            let mut first_suite: Option<(std::path::PathBuf, (String, String))> = None;
-            for path in &results {
-                let text =
-                    std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-                let r: Results = serde_json::from_str(&text)
-                    .map_err(|e| format!("{}: not a valveless results file: {e}", path.display()))?;
-                if r.schema != valveless_bench::bench::RESULTS_SCHEMA {
-                    return Err(format!(
-                        "{}: schema `{}` is not {}",
-                        path.display(),
-                        r.schema,
-                        valveless_bench::bench::RESULTS_SCHEMA
-                    ));
-                }
-                // Results of another suite version ran other scenarios or another plant: ranking
-                // them together would compare unlike runs.
-                let suite = (r.suite.name.clone(), r.suite.version.clone());
-                match &first_suite {
-                    None => first_suite = Some((path.clone(), suite)),
-                    Some((first, expected)) if *expected != suite => {
-                        return Err(format!(
-                            "{}: suite `{}` v{}, but {} has `{}` v{}: results of different suites or suite versions \
-                             cannot be ranked together (rerun them with this tool, v{})",
-                            path.display(),
-                            suite.0,
-                            suite.1,
-                            first.display(),
-                            expected.0,
-                            expected.1,
-                            env!("CARGO_PKG_VERSION")
-                        ));
-                    }
-                    Some(_) => {}
-                }
-                for (scenario, _) in &r.presets {
-                    if !order.contains(scenario) {
-                        order.push(scenario.clone());
-                    }
-                }
-                for run in r.runs {
-                    // A later file replaces an earlier run of the same (controller, scenario, seed).
-                    runs.retain(|x: &valveless_bench::bench::RunResult| {
-                        !(x.controller == run.controller && x.scenario == run.scenario && x.seed == run.seed)
-                    });
-                    runs.push(run);
-                }
-            }
+            let files = results
+                .iter()
+                .map(|path| Ok((path.display().to_string(), Results::load(path)?)))
+                .collect::<Result<Vec<_>, BenchError>>()?;
+            let (runs, order) = merge_results(&files)?;
             let rows = rank_with(&runs, &order);
             print!("{}", leaderboard_markdown(&rows));
             if markdown {
@@ -288,33 +259,22 @@ fn run(cli: Cli) -> Result<(), String> {
             suite,
             seed,
             plot,
+            csv,
+            json,
         } => {
-            let mut suite = Suite::load(&suite).map_err(|e| e.to_string())?;
+            let mut suite = Suite::load(&suite)?;
             // A scenario of the suite, else a built-in scenario or a scenario file.
-            let index = match suite.scenarios.iter().position(|s| s.name == scenario) {
+            let resolved = suite.resolve_scenario(&scenario, None, None)?;
+            let index = match suite.scenarios.iter().position(|s| s.name == resolved.name) {
                 Some(i) => i,
                 None => {
-                    let loaded = valveless_env::scenario::Scenario::builtin(&scenario)
-                        .or_else(|_| valveless_env::scenario::Scenario::from_file(Path::new(&scenario)))
-                        .map_err(|e| {
-                            let names: Vec<&str> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
-                            format!(
-                                "`{scenario}` is not a scenario of suite `{}` ({}), a built-in scenario or a readable scenario file: {e}",
-                                suite.name,
-                                names.join(", ")
-                            )
-                        })?;
-                    suite.scenarios.push(valveless_bench::suite::SuiteScenario {
-                        name: scenario.clone(),
-                        thesis: loaded.thesis.clone(),
-                        scenario: loaded,
-                    });
+                    suite.scenarios.push(resolved);
                     suite.scenarios.len() - 1
                 }
             };
             resolve_controllers(&controller)?;
             let result = run_one(&suite, &controller, index, seed);
-            println!("{}", serde_json::to_string_pretty(&result).map_err(|e| e.to_string())?);
+            println!("{}", pretty_json(&result));
             if let Some(dir) = plot {
                 show_episode(
                     &suite,
@@ -324,10 +284,37 @@ fn run(cli: Cli) -> Result<(), String> {
                     Some(&dir),
                     &format!("{scenario}-{controller}"),
                 )?;
-                println!("plots written to {}", dir.display());
+                // Notes go to stderr: stdout holds only the metrics JSON.
+                eprintln!("plots written to {}", dir.display());
+            }
+            if csv.is_some() || json.is_some() {
+                let s = &suite.scenarios[index];
+                let episode = s.scenario.sample(seed)?;
+                let mut c = valveless_controllers::make(&controller, &episode.nominal, &serde_json::Value::Null)?;
+                let table = EpisodeTable::record(&scenario, &suite.name, &controller, episode, c.as_mut());
+                if let Some(path) = csv {
+                    write_atomically(&path, &table.to_csv()).map_err(|e| with_flag("--csv", e))?;
+                    eprintln!("trace written to {}", path.display());
+                }
+                if let Some(path) = json {
+                    write_atomically(&path, &table.to_json()).map_err(|e| with_flag("--json", e))?;
+                    eprintln!("trace written to {}", path.display());
+                }
             }
             Ok(())
         }
+    }
+}
+
+/// `e` with the flag that named its file before the path (`--csv out/a.csv: cannot write: …`).
+fn with_flag(flag: &str, e: BenchError) -> BenchError {
+    match e {
+        BenchError::Io { path, action, source } => BenchError::Io {
+            path: format!("{flag} {path}"),
+            action,
+            source,
+        },
+        other => other,
     }
 }
 
@@ -339,11 +326,10 @@ fn show_episode(
     seed: u64,
     dir: Option<&Path>,
     stem: &str,
-) -> Result<(), String> {
+) -> Result<(), BenchError> {
     let s = &suite.scenarios[index];
-    let episode = s.scenario.sample(seed).map_err(|e| e.to_string())?;
-    let mut c = valveless_controllers::make(controller, &episode.nominal, &serde_json::Value::Null)
-        .map_err(|e| e.to_string())?;
+    let episode = s.scenario.sample(seed)?;
+    let mut c = valveless_controllers::make(controller, &episode.nominal, &serde_json::Value::Null)?;
     let run = valveless_bench::runner::run_episode(episode, c.as_mut());
     if let Some(dir) = dir {
         // A file name of the spec: `adaptive+vl` → `adaptive_vl`, `policy:policies/sac` →
@@ -364,24 +350,30 @@ fn show_episode(
             &stem,
             &format!("{} on {} (seed {seed})", controller, s.name),
         )
-        .map_err(|e| format!("{}: cannot write plots: {e}", dir.display()))?;
+        .map_err(|e| BenchError::io(dir, "write plots", e))?;
     }
     Ok(())
 }
 
 /// Writes `text` to `path` through a temporary file and a rename, so a reader never sees half.
-fn write_atomically(path: &Path, text: &str) -> Result<(), String> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("{}: cannot write: {e}", path.display()))
+fn write_atomically(path: &Path, text: &str) -> Result<(), BenchError> {
+    valveless_bench::output::write_atomically(path, text).map_err(|e| BenchError::io(path, "write", e))
 }
 
-fn rayon_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+/// Pretty JSON of a result: plain structs of numbers, strings and lists, which serde_json always
+/// serializes (non-finite numbers become `null`).
+fn pretty_json(value: &impl serde::Serialize) -> String {
+    serde_json::to_string_pretty(value).unwrap_or_default()
+}
+
+fn rayon_pool(threads: usize) -> Result<rayon::ThreadPool, BenchError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| format!("--threads {threads}: {e}"))
+        .map_err(|e| BenchError::Threads {
+            threads,
+            reason: e.to_string(),
+        })
 }
 
 fn progress_bar(total: u64, quiet: bool) -> indicatif::ProgressBar {

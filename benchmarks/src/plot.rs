@@ -29,7 +29,7 @@
 
 use std::collections::HashSet;
 use std::fs;
-use std::io::{self, Write as _};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
@@ -94,8 +94,10 @@ pub fn write_episode_svgs(trace: &Trace, dir: &Path, stem: &str, title: &str) ->
     let plane = dir.join(format!("{stem}-pressure-plane.svg"));
     let time_svg = render(&time, TIME_SIZE, |root| draw_time_series(root, trace, title))?;
     let plane_svg = render(&plane, PLANE_SIZE, |root| draw_pressure_plane(root, trace, title))?;
-    write_atomically(&time, &time_svg)?;
-    write_atomically(&plane, &plane_svg)?;
+    crate::output::write_atomically(&time, &time_svg)
+        .map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", time.display())))?;
+    crate::output::write_atomically(&plane, &plane_svg)
+        .map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", plane.display())))?;
     Ok(vec![time, plane])
 }
 
@@ -114,23 +116,6 @@ fn render(
             .map_err(|e| io::Error::other(format!("cannot plot {}: {e}", path.display())))?;
     }
     Ok(svg)
-}
-
-/// Writes `contents` to `{path}.tmp`, syncs it and renames it to `path`.
-fn write_atomically(path: &Path, contents: &str) -> io::Result<()> {
-    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let written = fs::File::create(&tmp).and_then(|mut file| {
-        file.write_all(contents.as_bytes())?;
-        file.sync_all()
-    });
-    let result = written.and_then(|()| fs::rename(&tmp, path));
-    if result.is_err() {
-        // Best effort: the error that matters is the one returned.
-        let _ = fs::remove_file(&tmp);
-    }
-    result.map_err(|e| io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display())))
 }
 
 /// Draws the three time panels (position, pressures, commands) onto `root`.

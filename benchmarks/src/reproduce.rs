@@ -8,6 +8,7 @@
 //! [`crate::criteria`].
 
 use crate::criteria::{CircuitVerdict, judge};
+use crate::error::BenchError;
 use crate::runner::run_episode;
 use crate::trace::Trace;
 use serde::Serialize;
@@ -103,37 +104,41 @@ pub const REPRODUCTIONS: [&str; 2] = ["table-5.2", "table-5.3"];
 pub const PROTOCOL_SCENARIO: &str = "extend-retract";
 
 /// Runs the reproduction `name` (one of [`REPRODUCTIONS`]) with sensor-noise seed `seed`.
-pub fn reproduce(name: &str, seed: u64) -> Result<Reproduction, String> {
+pub fn reproduce(name: &str, seed: u64) -> Result<Reproduction, BenchError> {
     reproduce_with(name, seed, &|_| {})
 }
 
 /// [`reproduce`] on a plant whose parameters `adjust` changes (after the added mass is set),
 /// in the true plant and in the controllers' nominal prior alike: the calibration sweep
 /// (`benchmarks/examples/calibration_sweep.rs`).
-pub fn reproduce_with(name: &str, seed: u64, adjust: &dyn Fn(&mut PlantParams)) -> Result<Reproduction, String> {
+pub fn reproduce_with(name: &str, seed: u64, adjust: &dyn Fn(&mut PlantParams)) -> Result<Reproduction, BenchError> {
     let (table, controller, rows): (&'static str, &'static str, &[(f64, bool, bool)]) = match name {
         "table-5.2" => ("5.2", "p", &TABLE_5_2),
         "table-5.3" => ("5.3", "p+vl", &TABLE_5_3),
         _ => {
-            return Err(format!(
-                "unknown reproduction `{name}` (known: {})",
-                REPRODUCTIONS.join(", ")
-            ));
+            return Err(BenchError::UnknownReproduction {
+                name: name.into(),
+                known: REPRODUCTIONS.join(", "),
+            });
         }
     };
-    let scenario = Scenario::builtin(PROTOCOL_SCENARIO).map_err(|e| e.to_string())?;
+    let scenario = Scenario::builtin(PROTOCOL_SCENARIO)?;
     let rows = rows
         .iter()
         .map(|&(added_mass_kg, oscillation, efficient)| {
-            let mut episode = scenario.sample(seed).map_err(|e| e.to_string())?;
+            let mut episode = scenario.sample(seed)?;
             episode.params.load.added_mass_kg = added_mass_kg;
             episode.nominal.load.added_mass_kg = added_mass_kg;
             adjust(&mut episode.params);
             adjust(&mut episode.nominal);
-            let mut c = make(controller, &episode.nominal, &serde_json::Value::Null).map_err(|e| e.to_string())?;
+            let mut c = make(controller, &episode.nominal, &serde_json::Value::Null)?;
             let run = run_episode(episode, c.as_mut());
             if let Some(failure) = run.failure {
-                return Err(format!("{added_mass_kg} kg: {failure}"));
+                return Err(BenchError::ReproductionRun {
+                    table,
+                    added_mass_kg,
+                    failure,
+                });
             }
             let details = judge(&run.trace);
             Ok(ReproducedRow {
@@ -145,7 +150,7 @@ pub fn reproduce_with(name: &str, seed: u64, adjust: &dyn Fn(&mut PlantParams)) 
                 trace: run.trace,
             })
         })
-        .collect::<Result<Vec<_>, String>>()?;
+        .collect::<Result<Vec<_>, BenchError>>()?;
     Ok(Reproduction {
         table,
         controller,

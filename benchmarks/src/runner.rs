@@ -2,7 +2,7 @@
 
 use crate::trace::Trace;
 use valveless_controllers::Controller;
-use valveless_env::env::Env;
+use valveless_env::env::{Env, Step};
 use valveless_env::scenario::Episode;
 
 /// The outcome of [`run_episode`].
@@ -25,7 +25,17 @@ pub fn run_episode(episode: Episode, controller: &mut dyn Controller) -> Run {
 }
 
 /// [`run_episode`] on a prepared environment (e.g. with another integrator), reset first.
-pub fn run_env(mut env: Env, controller: &mut dyn Controller) -> Run {
+pub fn run_env(env: Env, controller: &mut dyn Controller) -> Run {
+    run_env_observed(env, controller, |_, _| {})
+}
+
+/// [`run_env`], calling `on_period` after every period with its record and the controller that
+/// commanded it (e.g. to read the controller's diagnostics of that period).
+pub fn run_env_observed(
+    mut env: Env,
+    controller: &mut dyn Controller,
+    mut on_period: impl FnMut(&Step, &dyn Controller),
+) -> Run {
     env.reset();
     controller.reset();
     let mut trace = Trace {
@@ -50,7 +60,8 @@ pub fn run_env(mut env: Env, controller: &mut dyn Controller) -> Run {
                 return Run { env, trace, failure };
             }
         };
-        trace.record(&observation, &command, &step);
+        trace.record(&step);
+        on_period(&step, controller);
         observation = step.observation;
         if step.finished {
             return Run {

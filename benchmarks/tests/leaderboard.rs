@@ -191,15 +191,45 @@ fn a_bad_suite_file_is_reported_naming_file_scenario_and_field() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Full retraction whatever the reference: what `p` with a reversed gain (which its
+/// configuration refuses) commands once the rod runs away from a step up.
+struct Runaway {
+    current_ma: f64,
+}
+
+impl valveless_controllers::Controller for Runaway {
+    fn name(&self) -> String {
+        "runaway".into()
+    }
+    fn reset(&mut self) {}
+    fn update(
+        &mut self,
+        _: &valveless_controllers::Measurement,
+        _: &valveless_controllers::Reference,
+        _: f64,
+    ) -> valveless_controllers::Command {
+        valveless_controllers::Command {
+            pump_current_ma: -self.current_ma,
+            ..Default::default()
+        }
+    }
+    fn config(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+    fn diagnostics(&self, _: &mut Vec<valveless_controllers::Diagnostic>) {}
+}
+
 #[test]
 fn a_diverging_controller_is_recorded_as_failed_and_the_run_goes_on() {
-    // `p` with a reversed gain drives the rod away from the reference into the end stop.
+    // A controller that drives the rod away from the reference into the end stop.
     let suite = Suite::load("thesis-v1").unwrap();
     let index = suite.scenarios.iter().position(|s| s.name == "step").unwrap();
     let episode = suite.scenarios[index].scenario.sample(1).unwrap();
-    let mut c = valveless_controllers::make("p", &episode.nominal, &serde_json::json!({"gain_per_m": -3.0})).unwrap();
+    let mut c = Runaway {
+        current_ma: episode.nominal.pump.full_displacement_current_ma,
+    };
     let params = episode.params;
-    let run = valveless_bench::runner::run_episode(episode, c.as_mut());
+    let run = valveless_bench::runner::run_episode(episode, &mut c);
     let metrics = valveless_bench::metrics::compute(
         &run.trace,
         run.env.plant().energy(),

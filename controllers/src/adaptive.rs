@@ -26,7 +26,7 @@
 
 use crate::dead_zone::DeadZoneInverse;
 use crate::rls::{CovarianceBound, DeadZone, Estimator, Projection, Rls, RlsConfig};
-use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Configuration of [`Adaptive`].
@@ -80,14 +80,17 @@ pub struct Adaptive {
 
 impl Adaptive {
     /// An `adaptive` controller for the nominal plant `prior`. The configuration is checked
-    /// here (with a 50 Hz period) so that a bad one fails at construction.
+    /// here (the estimator with a 50 Hz period) so that a bad one fails at construction: the
+    /// error pole in [0, 1) (a stable error dynamics), the activation threshold in [0, 1) and
+    /// the RLS options ([`Rls::from_config`]).
     pub fn new(config: AdaptiveConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
-        if !(0.0..1.0).contains(&config.error_pole) {
-            return Err(ControllerError::InvalidConfig {
-                controller: "adaptive".into(),
-                message: format!("error_pole = {}: must be in [0, 1)", config.error_pole),
-            });
-        }
+        ControllerError::check(
+            "adaptive",
+            &[
+                ("error_pole", config.error_pole, Range::Threshold),
+                ("activation_threshold", config.activation_threshold, Range::Threshold),
+            ],
+        )?;
         estimator(&config, prior, 0.02)?;
         Ok(Self {
             dead_zone: DeadZoneInverse::from_prior(prior, config.activation_threshold),
@@ -257,5 +260,41 @@ mod tests {
         let e = 0.0005;
         let wanted = 0.2005 - 1.8 * e + 0.81 * e;
         assert!((predicted - wanted).abs() < 1e-9, "{predicted} vs {wanted}");
+    }
+
+    #[test]
+    fn an_error_pole_or_threshold_outside_0_to_1_and_a_bad_forgetting_factor_are_rejected_by_name() {
+        let prior = config::preset("testbed").unwrap();
+        let d = AdaptiveConfig::default();
+        let mut bad_rls = d.clone();
+        bad_rls.rls.forgetting = 0.0;
+        let cases = [
+            (
+                AdaptiveConfig {
+                    error_pole: 1.0,
+                    ..d.clone()
+                },
+                "error_pole = 1: must be in [0, 1)",
+            ),
+            (
+                AdaptiveConfig {
+                    error_pole: f64::NAN,
+                    ..d.clone()
+                },
+                "error_pole = NaN: must be in [0, 1)",
+            ),
+            (
+                AdaptiveConfig {
+                    activation_threshold: -0.01,
+                    ..d.clone()
+                },
+                "activation_threshold = -0.01: must be in [0, 1)",
+            ),
+            (bad_rls, "forgetting"),
+        ];
+        for (config, expected) in cases {
+            let e = Adaptive::new(config, &prior).expect_err("rejected").to_string();
+            assert!(e.contains("controller `adaptive`") && e.contains(expected), "{e}");
+        }
     }
 }

@@ -141,12 +141,10 @@
 //! activation threshold: what the pump is asked for), `sampling_ratio`, `sampling_ok`,
 //! `reference_bandwidth_hz`.
 
-// Index loops keep the matrix algebra reading like its equations (Φ[i][j], M[n−1][k]).
-#![allow(clippy::needless_range_loop)]
-
 use crate::dead_zone::DeadZoneInverse;
 use crate::rls::{Estimator, Projection, Rls, RlsConfig, RlsError, Update};
 use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Reference};
+use nalgebra::{Matrix3, Matrix5, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -369,9 +367,10 @@ struct StateVariableFilter {
     n: usize,
     lambda: [f64; 3],
     period_s: f64,
-    phi: [[f64; 3]; 3],
-    gamma0: [f64; 3],
-    gamma1: [f64; 3],
+    /// Φ, Γ0 and Γ1, zero outside the first n rows and columns.
+    phi: Matrix3<f64>,
+    gamma0: Vector3<f64>,
+    gamma1: Vector3<f64>,
 }
 
 impl StateVariableFilter {
@@ -380,9 +379,9 @@ impl StateVariableFilter {
             n,
             lambda: filter_coefficients(n, pole),
             period_s: f64::NAN,
-            phi: [[0.0; 3]; 3],
-            gamma0: [0.0; 3],
-            gamma1: [0.0; 3],
+            phi: Matrix3::zeros(),
+            gamma0: Vector3::zeros(),
+            gamma1: Vector3::zeros(),
         }
     }
 
@@ -397,23 +396,19 @@ impl StateVariableFilter {
             return;
         }
         let n = self.n;
-        let mut m = [[0.0; 5]; 5];
+        let mut m = Matrix5::zeros();
         for i in 0..n - 1 {
-            m[i][i + 1] = h;
+            m[(i, i + 1)] = h;
         }
         for k in 0..n {
-            m[n - 1][k] = -self.lambda[k] * h;
+            m[(n - 1, k)] = -self.lambda[k] * h;
         }
-        m[n - 1][n] = h;
-        m[n][n + 1] = h;
+        m[(n - 1, n)] = h;
+        m[(n, n + 1)] = h;
         let e = expm(&m);
-        for i in 0..n {
-            for j in 0..n {
-                self.phi[i][j] = e[i][j];
-            }
-            self.gamma0[i] = e[i][n];
-            self.gamma1[i] = e[i][n + 1] / h;
-        }
+        self.phi = Matrix3::from_fn(|i, j| if i < n && j < n { e[(i, j)] } else { 0.0 });
+        self.gamma0 = Vector3::from_fn(|i, _| if i < n { e[(i, n)] } else { 0.0 });
+        self.gamma1 = Vector3::from_fn(|i, _| if i < n { e[(i, n + 1)] / h } else { 0.0 });
         self.period_s = h;
     }
 
@@ -424,65 +419,34 @@ impl StateVariableFilter {
 
     /// Advances `x` over the prepared period with the input going linearly from `w0` to `w1`.
     fn step(&self, x: &mut [f64; 3], w0: f64, w1: f64) {
-        let mut next = [0.0; 3];
-        for i in 0..self.n {
-            let mut s = self.gamma0[i] * w0 + self.gamma1[i] * (w1 - w0);
-            for j in 0..self.n {
-                s += self.phi[i][j] * x[j];
-            }
-            next[i] = s;
-        }
-        *x = next;
+        // Γ0·w0 + Γ1·(w1 − w0), then Φ·x added onto it term by term.
+        let mut next = self.gamma0 * w0 + self.gamma1 * (w1 - w0);
+        next.gemv(1.0, &self.phi, &Vector3::from(*x), 1.0);
+        *x = next.into();
     }
 }
 
 /// exp(M) of a 5×5 matrix by scaling and squaring with a degree-16 Taylor series (‖M/2^s‖ ≤ ½,
 /// truncation below 1e-20).
-fn expm(m: &[[f64; 5]; 5]) -> [[f64; 5]; 5] {
-    let norm = m
-        .iter()
-        .map(|row| row.iter().map(|x| x.abs()).sum::<f64>())
-        .fold(0.0, f64::max);
+fn expm(m: &Matrix5<f64>) -> Matrix5<f64> {
+    // ‖M‖∞: the largest absolute row sum.
+    let norm = m.abs().column_sum().max();
     let mut squarings = 0;
     let mut scale = 1.0;
     while norm * scale > 0.5 {
         scale *= 0.5;
         squarings += 1;
     }
-    let identity = {
-        let mut i = [[0.0; 5]; 5];
-        for (k, row) in i.iter_mut().enumerate() {
-            row[k] = 1.0;
-        }
-        i
-    };
-    let mut a = *m;
-    a.iter_mut().flatten().for_each(|x| *x *= scale);
-    let mut result = identity;
-    let mut term = identity;
+    let a = m * scale;
+    let (mut result, mut term) = (Matrix5::identity(), Matrix5::identity());
     for k in 1..=16 {
-        term = matmul(&term, &a);
-        term.iter_mut().flatten().for_each(|x| *x /= k as f64);
-        result
-            .iter_mut()
-            .flatten()
-            .zip(term.iter().flatten())
-            .for_each(|(r, t)| *r += t);
+        term = term * a / k as f64;
+        result += term;
     }
     for _ in 0..squarings {
-        result = matmul(&result, &result);
+        result = result * result;
     }
     result
-}
-
-fn matmul(a: &[[f64; 5]; 5], b: &[[f64; 5]; 5]) -> [[f64; 5]; 5] {
-    let mut c = [[0.0; 5]; 5];
-    for (i, row) in c.iter_mut().enumerate() {
-        for (j, cij) in row.iter_mut().enumerate() {
-            *cij = (0..5).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    c
 }
 
 /// The RLS of either model order (N = 3 or 4, no allocation, no dynamic dispatch).

@@ -126,3 +126,53 @@ pub enum ControllerError {
         got: usize,
     },
 }
+
+/// The range a number of a controller configuration must lie in ([`ControllerError::check`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Range {
+    /// Finite and > 0: a gain the law divides by or cannot do without, a band width.
+    Positive,
+    /// Finite and ≥ 0: a gain that may be switched off, a time constant (0 = no filter).
+    NonNegative,
+    /// In [0, 1]: a valve opening or a displacement fraction.
+    Fraction,
+    /// In [0, 1): an activation threshold on |δ| (at 1 or more the pump is never commanded).
+    Threshold,
+}
+
+impl Range {
+    /// Whether `value` lies in the range (NaN never does).
+    pub fn contains(self, value: f64) -> bool {
+        match self {
+            Self::Positive => value.is_finite() && value > 0.0,
+            Self::NonNegative => value.is_finite() && value >= 0.0,
+            Self::Fraction => (0.0..=1.0).contains(&value),
+            Self::Threshold => (0.0..1.0).contains(&value),
+        }
+    }
+
+    /// The rule, as error messages state it.
+    pub fn rule(self) -> &'static str {
+        match self {
+            Self::Positive => "must be finite and > 0",
+            Self::NonNegative => "must be finite and ≥ 0",
+            Self::Fraction => "must be in [0, 1]",
+            Self::Threshold => "must be in [0, 1)",
+        }
+    }
+}
+
+impl ControllerError {
+    /// Checks each `(field, value, range)` of `controller`'s configuration in order; the first
+    /// value outside its range is an [`InvalidConfig`](Self::InvalidConfig) naming the
+    /// controller, the field, the value and the rule (`gain_per_m = -1: must be finite and > 0`).
+    pub fn check(controller: &str, fields: &[(&str, f64, Range)]) -> Result<(), Self> {
+        match fields.iter().find(|(_, value, range)| !range.contains(*value)) {
+            None => Ok(()),
+            Some((field, value, range)) => Err(Self::InvalidConfig {
+                controller: controller.into(),
+                message: format!("{field} = {value}: {}", range.rule()),
+            }),
+        }
+    }
+}

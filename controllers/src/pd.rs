@@ -28,7 +28,7 @@
 
 use crate::dead_zone::DeadZoneInverse;
 use crate::filters::LowPass;
-use crate::{Command, Controller, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Configuration of [`Pd`].
@@ -68,6 +68,32 @@ impl Default for PdConfig {
     }
 }
 
+impl PdConfig {
+    /// Checks the ranges: K_p > 0 (the loop's only restoring term), K_d, τ_d and k_ff ≥ 0 (a
+    /// negative one turns damping or feedforward into excitation) and the activation threshold
+    /// in [0, 1).
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        ControllerError::check(
+            "pd",
+            &[
+                ("proportional_gain_per_m", self.proportional_gain_per_m, Range::Positive),
+                (
+                    "derivative_gain_s_per_m",
+                    self.derivative_gain_s_per_m,
+                    Range::NonNegative,
+                ),
+                (
+                    "derivative_time_constant_s",
+                    self.derivative_time_constant_s,
+                    Range::NonNegative,
+                ),
+                ("velocity_feedforward", self.velocity_feedforward, Range::NonNegative),
+                ("activation_threshold", self.activation_threshold, Range::Threshold),
+            ],
+        )
+    }
+}
+
 /// The PD position loop of §7.3.
 #[derive(Clone, Debug)]
 pub struct Pd {
@@ -92,17 +118,19 @@ struct Terms {
 }
 
 impl Pd {
-    /// A `pd` controller for the nominal plant `prior`.
-    pub fn new(config: PdConfig, prior: &PlantParams) -> Self {
+    /// A `pd` controller for the nominal plant `prior`; rejects a configuration out of range
+    /// ([`PdConfig::validate`]).
+    pub fn new(config: PdConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
+        config.validate()?;
         let full_flow = prior.pump.max_displacement_m3_per_rev * prior.pump.shaft_speed_rpm / 60.0;
-        Self {
+        Ok(Self {
             dead_zone: DeadZoneInverse::from_prior(prior, config.activation_threshold),
             full_speed_m_per_s: full_flow / prior.cylinder.piston_area_m2(),
             error_rate: LowPass::new(config.derivative_time_constant_s),
             last_error_m: None,
             config,
             terms: Terms::default(),
-        }
+        })
     }
 }
 
@@ -174,7 +202,7 @@ mod tests {
 
     fn testbed_pd(config: PdConfig) -> (Pd, PlantParams) {
         let prior = valveless_env::config::preset("testbed").unwrap();
-        (Pd::new(config, &prior), prior)
+        (Pd::new(config, &prior).unwrap(), prior)
     }
 
     fn at(position_m: f64) -> Measurement {
@@ -249,5 +277,85 @@ mod tests {
         pd.reset();
         pd.update(&at(0.2), &r, DT_S);
         assert_eq!(diagnostic(&pd, "error_rate_m_per_s"), 0.0, "no kick after reset");
+    }
+
+    #[test]
+    fn each_field_out_of_range_is_rejected_naming_the_field_and_the_value() {
+        let prior = valveless_env::config::preset("testbed").unwrap();
+        let d = PdConfig::default();
+        let cases = [
+            (
+                PdConfig {
+                    proportional_gain_per_m: -6.0,
+                    ..d
+                },
+                "proportional_gain_per_m = -6: must be finite and > 0",
+            ),
+            (
+                PdConfig {
+                    proportional_gain_per_m: 0.0,
+                    ..d
+                },
+                "proportional_gain_per_m = 0: must be finite and > 0",
+            ),
+            (
+                PdConfig {
+                    derivative_gain_s_per_m: f64::NAN,
+                    ..d
+                },
+                "derivative_gain_s_per_m = NaN: must be finite and ≥ 0",
+            ),
+            (
+                PdConfig {
+                    derivative_gain_s_per_m: -0.5,
+                    ..d
+                },
+                "derivative_gain_s_per_m = -0.5: must be finite and ≥ 0",
+            ),
+            (
+                PdConfig {
+                    derivative_time_constant_s: -0.04,
+                    ..d
+                },
+                "derivative_time_constant_s = -0.04: must be finite and ≥ 0",
+            ),
+            (
+                PdConfig {
+                    derivative_time_constant_s: f64::INFINITY,
+                    ..d
+                },
+                "derivative_time_constant_s = inf: must be finite and ≥ 0",
+            ),
+            (
+                PdConfig {
+                    velocity_feedforward: -1.0,
+                    ..d
+                },
+                "velocity_feedforward = -1: must be finite and ≥ 0",
+            ),
+            (
+                PdConfig {
+                    activation_threshold: 1.5,
+                    ..d
+                },
+                "activation_threshold = 1.5: must be in [0, 1)",
+            ),
+        ];
+        for (config, expected) in cases {
+            let e = Pd::new(config, &prior).expect_err("rejected").to_string();
+            assert!(e.contains("controller `pd`") && e.contains(expected), "{e}");
+        }
+        assert!(
+            Pd::new(
+                PdConfig {
+                    derivative_gain_s_per_m: 0.0,
+                    derivative_time_constant_s: 0.0,
+                    ..d
+                },
+                &prior
+            )
+            .is_ok(),
+            "a P loop without filter is valid"
+        );
     }
 }

@@ -5,7 +5,7 @@
 //! valves are left closed: pair it with `vl` for the compensated circuit (`p+vl`).
 
 use crate::dead_zone::DeadZoneInverse;
-use crate::{Command, Controller, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Configuration of [`Proportional`].
@@ -29,6 +29,20 @@ impl Default for ProportionalConfig {
     }
 }
 
+impl ProportionalConfig {
+    /// Checks the ranges: K_p > 0 (a negative gain drives the rod away from the reference, a
+    /// zero one never moves it) and the activation threshold in [0, 1).
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        ControllerError::check(
+            "p",
+            &[
+                ("gain_per_m", self.gain_per_m, Range::Positive),
+                ("activation_threshold", self.activation_threshold, Range::Threshold),
+            ],
+        )
+    }
+}
+
 /// The proportional position loop.
 #[derive(Clone, Debug)]
 pub struct Proportional {
@@ -39,14 +53,16 @@ pub struct Proportional {
 }
 
 impl Proportional {
-    /// A `p` controller for the nominal plant `prior`.
-    pub fn new(config: ProportionalConfig, prior: &PlantParams) -> Self {
-        Self {
+    /// A `p` controller for the nominal plant `prior`; rejects a configuration out of range
+    /// ([`ProportionalConfig::validate`]).
+    pub fn new(config: ProportionalConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
+        config.validate()?;
+        Ok(Self {
             dead_zone: DeadZoneInverse::from_prior(prior, config.activation_threshold),
             config,
             last_fraction: 0.0,
             last_error_m: 0.0,
-        }
+        })
     }
 }
 
@@ -76,5 +92,43 @@ impl Controller for Proportional {
     fn diagnostics(&self, out: &mut Vec<Diagnostic>) {
         out.push(("error_m", self.last_error_m));
         out.push(("displacement_demand", self.last_fraction));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error(config: ProportionalConfig) -> String {
+        let prior = valveless_env::config::preset("testbed").unwrap();
+        Proportional::new(config, &prior).expect_err("rejected").to_string()
+    }
+
+    #[test]
+    fn a_gain_that_is_not_positive_and_finite_is_rejected_by_name() {
+        for gain in [-3.0, 0.0, f64::NAN, f64::INFINITY] {
+            let e = error(ProportionalConfig {
+                gain_per_m: gain,
+                ..ProportionalConfig::default()
+            });
+            assert!(
+                e.contains("controller `p`") && e.contains(&format!("gain_per_m = {gain}: must be finite and > 0")),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn an_activation_threshold_outside_0_to_1_is_rejected_by_name() {
+        for threshold in [-0.01, 1.0, f64::NAN] {
+            let e = error(ProportionalConfig {
+                activation_threshold: threshold,
+                ..ProportionalConfig::default()
+            });
+            assert!(
+                e.contains(&format!("activation_threshold = {threshold}: must be in [0, 1)")),
+                "{e}"
+            );
+        }
     }
 }

@@ -2,7 +2,10 @@
 //!
 //! The configuration is a JSON object; for a composite it may hold one object per part under
 //! the part's name (`{"p": {"gain_per_m": 4}, "vl": {...}}`), and for a single controller its
-//! fields directly. Unknown fields are errors.
+//! fields directly. Unknown fields are errors, and so are values out of range: every controller
+//! checks its configuration when it is built (`InvalidConfig` naming the controller, the field
+//! and the value), so a bad one fails before the first period, not in the middle of a run. A
+//! composite names each part once (`adaptive+vl+vl` is refused).
 //!
 //! `policy:<dir>` loads the learned policy exported in `<dir>` ([`crate::policy`]); it takes no
 //! configuration (its manifest is its configuration), and composes like any other part
@@ -65,8 +68,8 @@ fn make_one(
         return make_policy(name, dir, prior, config);
     }
     Ok(match name {
-        "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)),
-        "pd" => Box::new(Pd::new(parse::<PdConfig>(name, config)?, prior)),
+        "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)?),
+        "pd" => Box::new(Pd::new(parse::<PdConfig>(name, config)?, prior)?),
         "adaptive" => Box::new(crate::adaptive::Adaptive::new(
             parse::<crate::adaptive::AdaptiveConfig>(name, config)?,
             prior,
@@ -79,7 +82,10 @@ fn make_one(
             parse::<SingularPerturbationConfig>(name, config)?,
             prior,
         )?),
-        "vl" => Box::new(VirtualLeakage::new(parse::<VirtualLeakageConfig>(name, config)?, prior)),
+        "vl" => Box::new(VirtualLeakage::new(
+            parse::<VirtualLeakageConfig>(name, config)?,
+            prior,
+        )?),
         "vl-pump" => Box::new(VirtualLeakagePump::new(
             parse::<VirtualLeakagePumpConfig>(name, config)?,
             prior,
@@ -159,5 +165,68 @@ mod tests {
             err.contains("adaptive+vl+vl") && err.contains("`vl` appears twice"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_part_named_twice_is_refused_wherever_it_repeats() {
+        let prior = config::preset("testbed").unwrap();
+        for (spec, twice) in [("vl+vl", "vl"), ("p+vl+p", "p"), ("adaptive + vl + vl", "vl")] {
+            let err = make(spec, &prior, &serde_json::Value::Null)
+                .err()
+                .expect(spec)
+                .to_string();
+            assert!(err.contains(&format!("`{twice}` appears twice")), "{spec}: {err}");
+        }
+    }
+
+    #[test]
+    fn every_registered_controller_rejects_an_out_of_range_field_by_name() {
+        // One field of each, given through `make` as a user would; NaN cannot come through JSON,
+        // so the values are negative, zero or past a bound.
+        let prior = config::preset("testbed").unwrap();
+        let cases = [
+            ("p", serde_json::json!({"gain_per_m": -3.0}), "gain_per_m = -3"),
+            (
+                "pd",
+                serde_json::json!({"derivative_gain_s_per_m": -0.5}),
+                "derivative_gain_s_per_m = -0.5",
+            ),
+            ("sp", serde_json::json!({"k_per_s": 0.0}), "k_per_s = 0"),
+            ("adaptive", serde_json::json!({"error_pole": 1.2}), "error_pole = 1.2"),
+            (
+                "hybrid",
+                serde_json::json!({"error_pole_rad_per_s": -3.0}),
+                "error_pole_rad_per_s = -3",
+            ),
+            (
+                "vl",
+                serde_json::json!({"oscillation_band_pa": 0.0}),
+                "oscillation_band_pa = 0",
+            ),
+            ("vl-pump", serde_json::json!({"band_pa": -1.0}), "band_pa = -1"),
+        ];
+        let mut names: Vec<&str> = cases.iter().map(|(name, ..)| *name).collect();
+        names.sort_unstable();
+        let mut registered = controller_names().to_vec();
+        registered.sort_unstable();
+        assert_eq!(names, registered, "a case for every registered controller");
+        for (name, config, expected) in cases {
+            let err = make(name, &prior, &config).err().expect(name);
+            assert!(matches!(err, ControllerError::InvalidConfig { .. }), "{name}: {err:?}");
+            let message = err.to_string();
+            assert!(
+                message.contains(&format!("controller `{name}`")) && message.contains(expected),
+                "{message}"
+            );
+            // Inside a composite the part still names itself.
+            let partner = if name == "vl" { "p" } else { "vl" };
+            let composite = make(
+                &format!("{name}+{partner}"),
+                &prior,
+                &serde_json::json!({ name: config }),
+            );
+            let message = composite.err().expect(name).to_string();
+            assert!(message.contains(expected), "{message}");
+        }
     }
 }

@@ -100,7 +100,7 @@
 
 use crate::dead_zone::DeadZoneInverse;
 use crate::filters::LowPass;
-use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Where ω of Eqs. 3.24–3.26 comes from.
@@ -361,8 +361,9 @@ struct Terms {
 }
 
 impl SingularPerturbation {
-    /// An `sp` controller for the nominal plant `prior`; rejects a `case` other than 1 or 2 and
-    /// non-positive gains.
+    /// An `sp` controller for the nominal plant `prior`; rejects a `case` other than 1 or 2,
+    /// gains that are not positive and finite, negative or non-finite time constants, Coulomb
+    /// velocity and velocity lead, and an activation threshold outside [0, 1).
     pub fn new(config: SingularPerturbationConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
         let invalid = |message: String| ControllerError::InvalidConfig {
             controller: "sp".into(),
@@ -374,28 +375,32 @@ impl SingularPerturbation {
                 config.case
             )));
         }
-        for (field, value) in [
-            ("lambda1_per_s", config.lambda1_per_s),
-            ("k_per_s", config.k_per_s),
-            ("lambda2_per_s", config.lambda2_per_s),
-        ] {
-            if !(value > 0.0 && value.is_finite()) {
-                return Err(invalid(format!("{field} = {value}: must be a positive number")));
-            }
-        }
-        for (field, value) in [
-            ("velocity_time_constant_s", config.velocity_time_constant_s),
+        let lead = config
+            .velocity_lead_s
+            .map(|lead| ("velocity_lead_s", lead, Range::NonNegative));
+        let fields = [
+            ("lambda1_per_s", config.lambda1_per_s, Range::Positive),
+            ("k_per_s", config.k_per_s, Range::Positive),
+            ("lambda2_per_s", config.lambda2_per_s, Range::Positive),
+            (
+                "velocity_time_constant_s",
+                config.velocity_time_constant_s,
+                Range::NonNegative,
+            ),
             (
                 "displacement_rate_time_constant_s",
                 config.displacement_rate_time_constant_s,
+                Range::NonNegative,
             ),
-            ("coulomb_velocity_m_per_s", config.coulomb_velocity_m_per_s),
-            ("activation_threshold", config.activation_threshold),
-        ] {
-            if !(value >= 0.0 && value.is_finite()) {
-                return Err(invalid(format!("{field} = {value}: must be a number ≥ 0")));
-            }
-        }
+            (
+                "coulomb_velocity_m_per_s",
+                config.coulomb_velocity_m_per_s,
+                Range::NonNegative,
+            ),
+            ("activation_threshold", config.activation_threshold, Range::Threshold),
+        ];
+        ControllerError::check("sp", &fields)?;
+        ControllerError::check("sp", lead.as_slice())?;
         Ok(Self {
             nominal: Nominal::from_prior(prior),
             prior: *prior,
@@ -828,5 +833,78 @@ mod tests {
         .unwrap()
         .to_string();
         assert!(err.contains("k_per_s = -1"), "{err}");
+        let d = SingularPerturbationConfig::default();
+        let cases = [
+            (
+                SingularPerturbationConfig {
+                    lambda1_per_s: f64::NAN,
+                    ..d
+                },
+                "lambda1_per_s = NaN: must be finite and > 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    lambda2_per_s: 0.0,
+                    ..d
+                },
+                "lambda2_per_s = 0: must be finite and > 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    velocity_time_constant_s: -0.01,
+                    ..d
+                },
+                "velocity_time_constant_s = -0.01: must be finite and ≥ 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    displacement_rate_time_constant_s: f64::INFINITY,
+                    ..d
+                },
+                "displacement_rate_time_constant_s = inf: must be finite and ≥ 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    coulomb_velocity_m_per_s: -1.0,
+                    ..d
+                },
+                "coulomb_velocity_m_per_s = -1: must be finite and ≥ 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    activation_threshold: 1.0,
+                    ..d
+                },
+                "activation_threshold = 1: must be in [0, 1)",
+            ),
+            (
+                SingularPerturbationConfig {
+                    velocity_lead_s: Some(-0.02),
+                    ..d
+                },
+                "velocity_lead_s = -0.02: must be finite and ≥ 0",
+            ),
+            (
+                SingularPerturbationConfig {
+                    velocity_lead_s: Some(f64::NAN),
+                    ..d
+                },
+                "velocity_lead_s = NaN: must be finite and ≥ 0",
+            ),
+        ];
+        for (config, expected) in cases {
+            let e = SingularPerturbation::new(config, &prior)
+                .expect_err("rejected")
+                .to_string();
+            assert!(e.contains("controller `sp`") && e.contains(expected), "{e}");
+        }
+        let printed = SingularPerturbationConfig {
+            velocity_lead_s: Some(0.0),
+            ..d
+        };
+        assert!(
+            SingularPerturbation::new(printed, &prior).is_ok(),
+            "a zero lead is the law as printed"
+        );
     }
 }

@@ -18,7 +18,7 @@
 //! - `u_t = κ·ΔP̄` (tracking transients, optional: κ = 0 by default).
 
 use crate::filters::LowPass;
-use crate::{Command, Controller, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// Configuration of [`VirtualLeakage`].
@@ -61,6 +61,29 @@ impl Default for VirtualLeakageConfig {
     }
 }
 
+impl VirtualLeakageConfig {
+    /// Checks the ranges: time constants, P_error and κ ≥ 0, the band P_os > 0 (u_p ramps over
+    /// [P_os, 2·P_os]), and the openings `oscillation_gain` and `sliding_opening` in [0, 1].
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        ControllerError::check(
+            "vl",
+            &[
+                ("mean_time_constant_s", self.mean_time_constant_s, Range::NonNegative),
+                (
+                    "envelope_time_constant_s",
+                    self.envelope_time_constant_s,
+                    Range::NonNegative,
+                ),
+                ("oscillation_band_pa", self.oscillation_band_pa, Range::Positive),
+                ("oscillation_gain", self.oscillation_gain, Range::Fraction),
+                ("shuttle_drop_bound_pa", self.shuttle_drop_bound_pa, Range::NonNegative),
+                ("sliding_opening", self.sliding_opening, Range::Fraction),
+                ("tracking_gain_per_pa", self.tracking_gain_per_pa, Range::NonNegative),
+            ],
+        )
+    }
+}
+
 /// The inner stabilizing loop of §4.4.
 #[derive(Clone, Debug)]
 pub struct VirtualLeakage {
@@ -80,15 +103,17 @@ struct Terms {
 }
 
 impl VirtualLeakage {
-    /// A `vl` loop for the nominal plant `prior` (it uses the charge pressure P0).
-    pub fn new(config: VirtualLeakageConfig, prior: &PlantParams) -> Self {
-        Self {
+    /// A `vl` loop for the nominal plant `prior` (it uses the charge pressure P0); rejects a
+    /// configuration out of range ([`VirtualLeakageConfig::validate`]).
+    pub fn new(config: VirtualLeakageConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
+        config.validate()?;
+        Ok(Self {
             charge_pressure_pa: prior.valves.charge_pressure_pa,
             mean: [LowPass::new(config.mean_time_constant_s); 2],
             envelope: [LowPass::new(config.envelope_time_constant_s); 2],
             config,
             terms: Terms::default(),
-        }
+        })
     }
 
     /// u_p of Fig. 4.15 for the mean pressure difference `difference_pa`.
@@ -170,7 +195,7 @@ mod tests {
 
     fn testbed_vl() -> (VirtualLeakage, f64) {
         let prior = valveless_env::config::preset("testbed").unwrap();
-        let vl = VirtualLeakage::new(VirtualLeakageConfig::default(), &prior);
+        let vl = VirtualLeakage::new(VirtualLeakageConfig::default(), &prior).unwrap();
         (vl, prior.valves.charge_pressure_pa)
     }
 
@@ -352,5 +377,73 @@ mod tests {
         assert_eq!(diagnostic(&vl, "u_p"), 0.0, "terms cleared");
         let u = vl.update(&step, &Reference::default(), DT_S);
         assert_eq!((u.valve_a, u.valve_b), (0.0, 0.0), "no memory of the held pressures");
+    }
+
+    #[test]
+    fn each_field_out_of_range_is_rejected_naming_the_field_and_the_value() {
+        let prior = valveless_env::config::preset("testbed").unwrap();
+        let d = VirtualLeakageConfig::default();
+        let cases = [
+            (
+                VirtualLeakageConfig {
+                    mean_time_constant_s: -0.05,
+                    ..d
+                },
+                "mean_time_constant_s = -0.05: must be finite and ≥ 0",
+            ),
+            (
+                VirtualLeakageConfig {
+                    envelope_time_constant_s: f64::NAN,
+                    ..d
+                },
+                "envelope_time_constant_s = NaN: must be finite and ≥ 0",
+            ),
+            (
+                VirtualLeakageConfig {
+                    oscillation_band_pa: 0.0,
+                    ..d
+                },
+                "oscillation_band_pa = 0: must be finite and > 0",
+            ),
+            (
+                VirtualLeakageConfig {
+                    oscillation_gain: 1.5,
+                    ..d
+                },
+                "oscillation_gain = 1.5: must be in [0, 1]",
+            ),
+            (
+                VirtualLeakageConfig {
+                    oscillation_gain: -0.1,
+                    ..d
+                },
+                "oscillation_gain = -0.1: must be in [0, 1]",
+            ),
+            (
+                VirtualLeakageConfig {
+                    shuttle_drop_bound_pa: -1.0,
+                    ..d
+                },
+                "shuttle_drop_bound_pa = -1: must be finite and ≥ 0",
+            ),
+            (
+                VirtualLeakageConfig {
+                    sliding_opening: f64::INFINITY,
+                    ..d
+                },
+                "sliding_opening = inf: must be in [0, 1]",
+            ),
+            (
+                VirtualLeakageConfig {
+                    tracking_gain_per_pa: -1e-7,
+                    ..d
+                },
+                "tracking_gain_per_pa = -0.0000001: must be finite and ≥ 0",
+            ),
+        ];
+        for (config, expected) in cases {
+            let e = VirtualLeakage::new(config, &prior).expect_err("rejected").to_string();
+            assert!(e.contains("controller `vl`") && e.contains(expected), "{e}");
+        }
     }
 }

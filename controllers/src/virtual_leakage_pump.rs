@@ -45,7 +45,7 @@
 //! does.
 
 use crate::filters::LowPass;
-use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Reference};
+use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Range, Reference};
 use serde::{Deserialize, Serialize};
 
 /// When the virtual leakage acts.
@@ -89,6 +89,22 @@ impl Default for VirtualLeakagePumpConfig {
     }
 }
 
+impl VirtualLeakagePumpConfig {
+    /// Checks the ranges: C_virtual and τ1 ≥ 0 (a negative C_virtual is a virtual source that
+    /// pumps energy into the mode), the band P_os > 0 (the activation ramps over
+    /// [P_os, 2·P_os]).
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        ControllerError::check(
+            "vl-pump",
+            &[
+                ("c_virtual_m3_per_s_pa", self.c_virtual_m3_per_s_pa, Range::NonNegative),
+                ("band_pa", self.band_pa, Range::Positive),
+                ("mean_time_constant_s", self.mean_time_constant_s, Range::NonNegative),
+            ],
+        )
+    }
+}
+
 /// The virtual leakage of Eq. 4.21 realized by the pump.
 #[derive(Clone, Debug)]
 pub struct VirtualLeakagePump {
@@ -112,20 +128,10 @@ struct Terms {
 }
 
 impl VirtualLeakagePump {
-    /// A `vl-pump` loop for the nominal plant `prior`; rejects a negative C_virtual or band.
+    /// A `vl-pump` loop for the nominal plant `prior`; rejects a configuration out of range
+    /// ([`VirtualLeakagePumpConfig::validate`]).
     pub fn new(config: VirtualLeakagePumpConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
-        for (field, value) in [
-            ("c_virtual_m3_per_s_pa", config.c_virtual_m3_per_s_pa),
-            ("band_pa", config.band_pa),
-            ("mean_time_constant_s", config.mean_time_constant_s),
-        ] {
-            if !(value >= 0.0 && value.is_finite()) {
-                return Err(ControllerError::InvalidConfig {
-                    controller: "vl-pump".into(),
-                    message: format!("{field} = {value}: must be a number ≥ 0"),
-                });
-            }
-        }
+        config.validate()?;
         Ok(Self {
             max_displacement_m3_per_rev: prior.pump.max_displacement_m3_per_rev,
             nominal_shaft_speed_rpm: prior.pump.shaft_speed_rpm,
@@ -303,5 +309,44 @@ mod tests {
         .unwrap()
         .to_string();
         assert!(err.contains("c_virtual_m3_per_s_pa = -1"), "{err}");
+    }
+
+    #[test]
+    fn each_field_out_of_range_is_rejected_naming_the_field_and_the_value() {
+        let prior = backhoe();
+        let d = VirtualLeakagePumpConfig::default();
+        let cases = [
+            (
+                VirtualLeakagePumpConfig {
+                    c_virtual_m3_per_s_pa: f64::NAN,
+                    ..d
+                },
+                "c_virtual_m3_per_s_pa = NaN: must be finite and ≥ 0",
+            ),
+            (
+                VirtualLeakagePumpConfig { band_pa: 0.0, ..d },
+                "band_pa = 0: must be finite and > 0",
+            ),
+            (
+                VirtualLeakagePumpConfig {
+                    band_pa: f64::INFINITY,
+                    ..d
+                },
+                "band_pa = inf: must be finite and > 0",
+            ),
+            (
+                VirtualLeakagePumpConfig {
+                    mean_time_constant_s: -0.05,
+                    ..d
+                },
+                "mean_time_constant_s = -0.05: must be finite and ≥ 0",
+            ),
+        ];
+        for (config, expected) in cases {
+            let e = VirtualLeakagePump::new(config, &prior)
+                .expect_err("rejected")
+                .to_string();
+            assert!(e.contains("controller `vl-pump`") && e.contains(expected), "{e}");
+        }
     }
 }

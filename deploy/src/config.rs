@@ -31,6 +31,15 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
+    /// A suite or scenario that cannot be resolved (the message names its file and field).
+    #[error("{flag}: {source}")]
+    Bench {
+        /// The argument at fault: `--suite` or `scenario`.
+        flag: &'static str,
+        /// The benchmark's error.
+        #[source]
+        source: Box<valveless_bench::BenchError>,
+    },
     /// A configuration or results file that does not parse or breaks a rule.
     #[error("{origin}: {message}")]
     Invalid {
@@ -163,27 +172,20 @@ impl DeployConfig {
 }
 
 /// The scenario `spec`: a scenario of `suite` by name, else a built-in scenario, else a
-/// scenario file. Returns its name (the suite's name, or the spec) and the scenario.
+/// scenario file ([`Suite::resolve_scenario`]). Returns its name (the suite's name, or the
+/// spec) and the scenario.
 pub fn resolve_scenario(spec: &str, suite: &str) -> Result<(String, Scenario), ConfigError> {
-    let suite = Suite::load(suite).map_err(|e| invalid("--suite", e.to_string()))?;
-    if let Some(s) = suite.scenario(spec) {
-        return Ok((s.name.clone(), s.scenario.clone()));
-    }
-    Scenario::builtin(spec)
-        .or_else(|_| Scenario::from_file(Path::new(spec)))
-        .map(|s| (spec.to_owned(), s))
-        .map_err(|e| {
-            let names: Vec<&str> = suite.scenarios.iter().map(|s| s.name.as_str()).collect();
-            invalid(
-                "scenario",
-                format!(
-                    "`{spec}` is not a scenario of suite `{}` ({}), a built-in scenario ({}) or a readable scenario file: {e}",
-                    suite.name,
-                    names.join(", "),
-                    Scenario::builtin_names().join(", ")
-                ),
-            )
-        })
+    let suite = Suite::load(suite).map_err(|source| ConfigError::Bench {
+        flag: "--suite",
+        source: Box::new(source),
+    })?;
+    let s = suite
+        .resolve_scenario(spec, None, None)
+        .map_err(|source| ConfigError::Bench {
+            flag: "scenario",
+            source: Box::new(source),
+        })?;
+    Ok((s.name, s.scenario))
 }
 
 /// The controller to deploy from a results file: the spec of its top-ranked row and the

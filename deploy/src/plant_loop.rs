@@ -288,7 +288,7 @@ impl PlantLoop {
         let before = self.observation;
         match self.env.step(&self.command) {
             Ok(step) => {
-                self.trace.record(&before, &self.command, &step);
+                self.trace.record(&step);
                 self.observation = step.observation;
                 true
             }

@@ -137,6 +137,13 @@ pub fn preset_sources(name: &str) -> Result<Vec<SourcedValue>> {
     parse_preset_with_sources(text, origin).map(|(_, sources)| sources)
 }
 
+/// Parses `text` as a TOML document for any reader of this project's data files (presets,
+/// scenarios, benchmark suites): a syntax error is [`EnvError::Syntax`] naming `origin`, the
+/// line and the column.
+pub fn parse_toml_document(text: &str, origin: &str) -> Result<toml::Table> {
+    parse_toml(text, origin)
+}
+
 /// Parses a complete preset file; `origin` (a path or name) prefixes every error.
 pub fn parse_preset(text: &str, origin: &str) -> Result<PlantParams> {
     parse_preset_with_sources(text, origin).map(|(params, _)| params)

@@ -5,8 +5,14 @@
 //! force pulses; drawn from a [`crate::scenario::Scenario`]) to a [`Plant`] and its [`Sensors`].
 //! It knows nothing of rewards or controllers: the Python environment adds the reward, the
 //! benchmark adds the controller, the deployed loop replaces the plant by the bus.
+//!
+//! What happened in a period is one record, a [`Step`]: what went in (the observation the
+//! command was computed from, the command) and what came out (the true state, the in-period
+//! summary, the next observation). Everything else that describes a period is derived from it:
+//! the benchmark's trace rows, the task's reward ([`crate::task`]) and the `info` of
+//! [`crate::info`].
 
-use crate::error::{EnvError, Result};
+use crate::error::Result;
 use crate::plant::{Command, PeriodSummary, Plant, PlantState};
 use crate::reference::{Reference, ReferenceTrajectory};
 use crate::scenario::Episode;
@@ -23,15 +29,29 @@ pub struct Observation {
     pub reference: Reference,
 }
 
-/// The outcome of one [`Env::step`].
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The record of one control period, from time k·dt to (k + 1)·dt; [`Env::step`] returns it and
+/// [`Env::last_step`] keeps it.
+///
+/// After a reset, before any period has run, [`Env::last_step`] is the record of the initial
+/// instant: `start` and `observation` are both the first observation, the command is zero, the
+/// pressure ranges are the initial pressures and there are no events.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Step {
-    /// The observation for the next period.
-    pub observation: Observation,
+    /// The observation at the start of the period, the one the command was computed from.
+    pub start: Observation,
+    /// The command held over the period, as given to [`Env::step`].
+    pub command: Command,
+    /// Pump shaft speed during the period [rpm] (the episode's schedule at its start).
+    pub shaft_speed_rpm: f64,
+    /// Simulated time at the end of the period [s]: the plant's clock, a running sum of periods
+    /// (within rounding of (k + 1)·dt).
+    pub time_s: f64,
     /// The true state at the end of the period.
     pub state: PlantState,
     /// Safety events and pressure excursions during the period.
     pub summary: PeriodSummary,
+    /// The observation at the end of the period, for the next one.
+    pub observation: Observation,
     /// The episode's duration is reached.
     pub finished: bool,
 }
@@ -46,7 +66,8 @@ pub struct Env {
     period_s: f64,
     periods: usize,
     period: usize,
-    observation: Observation,
+    /// The record of the last period (of the initial instant after a reset).
+    last: Step,
 }
 
 impl Env {
@@ -83,7 +104,7 @@ impl Env {
             period_s,
             periods,
             period: 0,
-            observation: Observation::default(),
+            last: Step::default(),
         };
         env.reset();
         env
@@ -95,70 +116,70 @@ impl Env {
         self.period = 0;
         self.apply_schedule();
         let measurement = self.sensors.reset(&self.plant, self.episode.noise_seed);
-        self.observation = Observation {
+        let observation = Observation {
             period: 0,
             measurement,
             reference: self.reference.at(0),
         };
-        self.observation
+        let state = *self.plant.state();
+        self.last = Step {
+            start: observation,
+            command: Command::default(),
+            shaft_speed_rpm: self.plant.shaft_speed_rpm(),
+            time_s: self.plant.time_s(),
+            state,
+            summary: PeriodSummary {
+                pressure_a_range_pa: [state.pressure_a_pa; 2],
+                pressure_b_range_pa: [state.pressure_b_pa; 2],
+                ..PeriodSummary::default()
+            },
+            observation,
+            finished: self.periods == 0,
+        };
+        observation
     }
 
-    /// Runs one control period with `command` held. Rejects non-finite commands.
+    /// Runs one control period with `command` held. Rejects non-finite commands
+    /// ([`Command::check_finite`]).
     pub fn step(&mut self, command: &Command) -> Result<Step> {
-        for (field, value) in [
-            ("pump_current_ma", command.pump_current_ma),
-            ("valve_a", command.valve_a),
-            ("valve_b", command.valve_b),
-        ] {
-            if !value.is_finite() {
-                return Err(EnvError::InvalidInput {
-                    field,
-                    value,
-                    reason: "commands must be finite",
-                });
-            }
-        }
+        command.check_finite()?;
         self.apply_schedule();
+        let start = self.last.observation;
         let summary = self.plant.advance(command, self.period_s);
         self.period += 1;
         let measurement = self.sensors.sample(&self.plant);
-        self.observation = Observation {
-            period: self.period,
-            measurement,
-            reference: self.reference.at(self.period),
-        };
-        Ok(Step {
-            observation: self.observation,
+        self.last = Step {
+            start,
+            command: *command,
+            shaft_speed_rpm: self.plant.shaft_speed_rpm(),
+            time_s: self.plant.time_s(),
             state: *self.plant.state(),
             summary,
+            observation: Observation {
+                period: self.period,
+                measurement,
+                reference: self.reference.at(self.period),
+            },
             finished: self.period >= self.periods,
-        })
+        };
+        Ok(self.last)
     }
 
     /// Sets shaft speed and external force for the period about to start.
     fn apply_schedule(&mut self) {
         let t = self.period as f64 * self.period_s;
-        let speed = self
-            .episode
-            .shaft_speed_steps
-            .iter()
-            .take_while(|s| s.time_s <= t + 1e-12)
-            .last()
-            .map_or(self.episode.params.pump.shaft_speed_rpm, |s| s.speed_rpm);
-        self.plant.set_shaft_speed_rpm(speed);
-        let force: f64 = self
-            .episode
-            .force_pulses
-            .iter()
-            .filter(|f| t >= f.start_s && t < f.start_s + f.duration_s)
-            .map(|f| f.force_n)
-            .sum();
-        self.plant.set_external_force_n(force);
+        self.plant.set_shaft_speed_rpm(self.episode.shaft_speed_at(t));
+        self.plant.set_external_force_n(self.episode.external_force_at(t));
     }
 
     /// The observation at the start of the current period.
     pub fn observation(&self) -> &Observation {
-        &self.observation
+        &self.last.observation
+    }
+
+    /// The record of the last period, or of the initial instant after a reset ([`Step`]).
+    pub fn last_step(&self) -> &Step {
+        &self.last
     }
 
     /// The next `count` reference samples after the current one (shorter at the episode end).
@@ -235,5 +256,42 @@ mod tests {
             assert_eq!(renewed.reference_preview(5), fresh.reference_preview(5));
             assert_eq!(renewed.plant().energy(), fresh.plant().energy());
         }
+    }
+
+    #[test]
+    fn a_step_records_what_went_in_and_what_came_out() {
+        let mut env = Env::new(Scenario::builtin("extend-retract").unwrap().sample(4).unwrap());
+        let initial = *env.last_step();
+        assert_eq!(
+            (initial.start, initial.observation),
+            (*env.observation(), *env.observation())
+        );
+        assert_eq!((initial.state, initial.time_s), (*env.plant().state(), 0.0));
+        assert!(!initial.summary.events.any());
+        let command = Command {
+            pump_current_ma: 1500.0,
+            valve_a: 0.25,
+            valve_b: 0.0,
+        };
+        let mut before = *env.observation();
+        for k in 1..=60 {
+            let step = env.step(&command).unwrap();
+            assert_eq!(&step, env.last_step());
+            assert_eq!((step.start, step.command), (before, command), "period {k}");
+            assert_eq!(step.observation, *env.observation());
+            assert_eq!(step.observation.period, k);
+            assert_eq!(step.state, *env.plant().state());
+            assert_eq!(
+                (step.time_s, step.shaft_speed_rpm),
+                (env.plant().time_s(), env.plant().shaft_speed_rpm())
+            );
+            let [low, high] = step.summary.pressure_a_range_pa;
+            assert!(low <= step.state.pressure_a_pa && step.state.pressure_a_pa <= high);
+            before = step.observation;
+        }
+        assert!(
+            env.last_step().state.position_m > initial.state.position_m,
+            "1.5 A extends the rod"
+        );
     }
 }

@@ -1,6 +1,11 @@
 //! The `info` of a step (DESIGN §4) as plain numbers: a [`StepInfo`] record taken from a
 //! [`Task`] after each step, with the names of its entries (SI units in the names).
 //!
+//! Nothing here is measured twice: the top-level entries are read from the period's record
+//! ([`Step`], kept by the environment), the groups from what the task adds to it (the energy
+//! account so far, the reward terms, the episode seed). Each table pairs a name with the reader
+//! of its source, so a name and its value cannot drift apart.
+//!
 //! Taking the record is the job of whoever stepped the task: [`crate::vector::VecTask`] takes it
 //! on the worker thread right after the step, while the task's state is still in that core's
 //! cache, so that the caller reads one contiguous table instead of every task (reading 64 tasks
@@ -13,66 +18,75 @@
 //! - [`REWARD_TERMS`]: the weighted cost terms of the last step (reward = −their sum);
 //! - [`SAFETY_EVENTS`]: which safety events happened during the last step.
 
-use crate::task::Task;
+use crate::env::Step;
+use crate::plant::{EnergyAccount, StepEvents};
+use crate::task::{RewardTerms, Task};
 
-/// A number of the record and how to read it from a task.
-pub type Number = (&'static str, fn(&Task) -> f64);
-/// A flag of the record and how to read it from a task.
-pub type Flag = (&'static str, fn(&Task) -> bool);
+/// A number of the record: its name, its unit (`"1"`: a ratio or a weighted cost) and how to
+/// read it from its source `S`.
+pub type Number<S> = (&'static str, &'static str, fn(&S) -> f64);
+/// A flag of the record and how to read it from its source `S`.
+pub type Flag<S> = (&'static str, fn(&S) -> bool);
 
-/// Top-level numbers: time, true plant state, reference.
-pub const STATE: [Number; 12] = [
-    ("time_s", |t| t.env().plant().time_s()),
-    ("position_m", |t| t.state().position_m),
-    ("velocity_m_per_s", |t| t.state().velocity_m_per_s),
-    ("pressure_a_pa", |t| t.state().pressure_a_pa),
-    ("pressure_b_pa", |t| t.state().pressure_b_pa),
-    ("displacement_fraction", |t| t.state().displacement_fraction),
-    ("shuttle_spool", |t| t.state().shuttle_spool),
-    ("valve_opening_a", |t| t.state().valve_opening_a),
-    ("valve_opening_b", |t| t.state().valve_opening_b),
-    ("shaft_speed_rpm", |t| t.env().plant().shaft_speed_rpm()),
-    ("reference_position_m", |t| t.env().observation().reference.position_m),
-    ("reference_velocity_m_per_s", |t| {
-        t.env().observation().reference.velocity_m_per_s
+/// Top-level numbers, from the period's record: time, true plant state, reference, all at the
+/// end of the period.
+pub const STATE: [Number<Step>; 12] = [
+    ("time_s", "s", |s| s.time_s),
+    ("position_m", "m", |s| s.state.position_m),
+    ("velocity_m_per_s", "m/s", |s| s.state.velocity_m_per_s),
+    ("pressure_a_pa", "Pa", |s| s.state.pressure_a_pa),
+    ("pressure_b_pa", "Pa", |s| s.state.pressure_b_pa),
+    ("displacement_fraction", "1", |s| s.state.displacement_fraction),
+    ("shuttle_spool", "1", |s| s.state.shuttle_spool),
+    ("valve_opening_a", "1", |s| s.state.valve_opening_a),
+    ("valve_opening_b", "1", |s| s.state.valve_opening_b),
+    ("shaft_speed_rpm", "rpm", |s| s.shaft_speed_rpm),
+    ("reference_position_m", "m", |s| s.observation.reference.position_m),
+    ("reference_velocity_m_per_s", "m/s", |s| {
+        s.observation.reference.velocity_m_per_s
     }),
 ];
 
 /// `energy` numbers [J].
-pub const ENERGY: [Number; 12] = [
-    ("pump_delivered_j", |t| t.energy().pump_delivered_j),
-    ("pump_regenerated_j", |t| t.energy().pump_regenerated_j),
-    ("charge_supplied_j", |t| t.energy().charge_supplied_j),
-    ("charge_returned_j", |t| t.energy().charge_returned_j),
-    ("check_valve_loss_j", |t| t.energy().check_valve_loss_j),
-    ("shuttle_valve_loss_j", |t| t.energy().shuttle_valve_loss_j),
-    ("flow_control_loss_j", |t| t.energy().flow_control_loss_j),
-    ("relief_loss_j", |t| t.energy().relief_loss_j),
-    ("leakage_loss_j", |t| t.energy().leakage_loss_j),
-    ("friction_loss_j", |t| t.energy().friction_loss_j),
-    ("end_stop_loss_j", |t| t.energy().end_stop_loss_j),
-    ("external_work_j", |t| t.energy().external_work_j),
+pub const ENERGY: [Number<EnergyAccount>; 12] = [
+    ("pump_delivered_j", "J", |e| e.pump_delivered_j),
+    ("pump_regenerated_j", "J", |e| e.pump_regenerated_j),
+    ("charge_supplied_j", "J", |e| e.charge_supplied_j),
+    ("charge_returned_j", "J", |e| e.charge_returned_j),
+    ("check_valve_loss_j", "J", |e| e.check_valve_loss_j),
+    ("shuttle_valve_loss_j", "J", |e| e.shuttle_valve_loss_j),
+    ("flow_control_loss_j", "J", |e| e.flow_control_loss_j),
+    ("relief_loss_j", "J", |e| e.relief_loss_j),
+    ("leakage_loss_j", "J", |e| e.leakage_loss_j),
+    ("friction_loss_j", "J", |e| e.friction_loss_j),
+    ("end_stop_loss_j", "J", |e| e.end_stop_loss_j),
+    ("external_work_j", "J", |e| e.external_work_j),
 ];
 
 /// `reward_terms` numbers (weighted costs).
-pub const REWARD_TERMS: [Number; 6] = [
-    ("tracking", |t| t.reward_terms().tracking),
-    ("effort", |t| t.reward_terms().effort),
-    ("rate", |t| t.reward_terms().rate),
-    ("oscillation", |t| t.reward_terms().oscillation),
-    ("energy", |t| t.reward_terms().energy),
-    ("safety", |t| t.reward_terms().safety),
+pub const REWARD_TERMS: [Number<RewardTerms>; 6] = [
+    ("tracking", "1", |r| r.tracking),
+    ("effort", "1", |r| r.effort),
+    ("rate", "1", |r| r.rate),
+    ("oscillation", "1", |r| r.oscillation),
+    ("energy", "1", |r| r.energy),
+    ("safety", "1", |r| r.safety),
 ];
 
-/// `safety_events` flags.
-pub const SAFETY_EVENTS: [Flag; 3] = [
-    ("end_stop", |t| t.events().end_stop),
-    ("relief", |t| t.events().relief),
-    ("cavitation", |t| t.events().cavitation),
+/// `safety_events` flags, from the period's record.
+pub const SAFETY_EVENTS: [Flag<StepEvents>; 3] = [
+    ("end_stop", |e| e.end_stop),
+    ("relief", |e| e.relief),
+    ("cavitation", |e| e.cavitation),
 ];
 
 /// The info of one task at one instant, entry k of each array named by entry k of the table of
 /// the same name.
+///
+/// A type of its own (rather than the [`Step`] it is read from) because it is the Python `info`
+/// dict's layout as fixed-size arrays: a vector step fills a contiguous table of them on its
+/// worker threads, and `python/src/info.rs` turns one into a dict, or a batch into one numpy
+/// row per entry, without knowing any field.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepInfo {
     /// [`STATE`] values.
@@ -88,14 +102,16 @@ pub struct StepInfo {
 }
 
 impl StepInfo {
-    /// The record of `task` as it is now.
+    /// The record of `task` as it is now: its last period ([`crate::env::Env::last_step`]) and
+    /// what the task adds to it.
     pub fn of(task: &Task) -> Self {
+        let step = task.env().last_step();
         Self {
-            state: STATE.map(|(_, get)| get(task)),
+            state: STATE.map(|(_, _, get)| get(step)),
             episode_seed: task.env().episode().seed,
-            energy: ENERGY.map(|(_, get)| get(task)),
-            reward_terms: REWARD_TERMS.map(|(_, get)| get(task)),
-            safety_events: SAFETY_EVENTS.map(|(_, get)| get(task)),
+            energy: ENERGY.map(|(_, _, get)| get(task.energy())),
+            reward_terms: REWARD_TERMS.map(|(_, _, get)| get(task.reward_terms())),
+            safety_events: SAFETY_EVENTS.map(|(_, get)| get(&step.summary.events)),
         }
     }
 }
@@ -113,18 +129,23 @@ mod tests {
             task.step(&[0.4]).unwrap();
         }
         let info = StepInfo::of(&task);
-        let named =
-            |table: &[Number], values: &[f64], name: &str| values[table.iter().position(|(n, _)| *n == name).unwrap()];
-        assert_eq!(named(&STATE, &info.state, "time_s"), task.env().plant().time_s());
-        assert_eq!(named(&STATE, &info.state, "position_m"), task.state().position_m);
-        assert_eq!(named(&STATE, &info.state, "pressure_b_pa"), task.state().pressure_b_pa);
+        let index = |names: &[&str], name: &str| names.iter().position(|n| *n == name).unwrap();
+        let state = |name| info.state[index(&STATE.map(|e| e.0), name)];
+        assert_eq!(state("time_s"), task.env().plant().time_s());
+        assert_eq!(state("position_m"), task.env().plant().state().position_m);
+        assert_eq!(state("pressure_b_pa"), task.env().plant().state().pressure_b_pa);
+        assert_eq!(state("shaft_speed_rpm"), task.env().plant().shaft_speed_rpm());
         assert_eq!(
-            named(&ENERGY, &info.energy, "pump_delivered_j"),
+            state("reference_velocity_m_per_s"),
+            task.env().observation().reference.velocity_m_per_s
+        );
+        assert_eq!(
+            info.energy[index(&ENERGY.map(|e| e.0), "pump_delivered_j")],
             task.energy().pump_delivered_j
         );
         assert!(task.energy().pump_delivered_j > 0.0, "a pumping step delivers energy");
         assert_eq!(
-            named(&REWARD_TERMS, &info.reward_terms, "tracking"),
+            info.reward_terms[index(&REWARD_TERMS.map(|e| e.0), "tracking")],
             task.reward_terms().tracking
         );
         assert_eq!(info.episode_seed, task.env().episode().seed);
@@ -132,6 +153,36 @@ mod tests {
             info.safety_events,
             [task.events().end_stop, task.events().relief, task.events().cavitation]
         );
+        task.reset(Some(3)).unwrap();
+        let info = StepInfo::of(&task);
+        assert_eq!(
+            info.state[index(&STATE.map(|e| e.0), "time_s")],
+            0.0,
+            "a reset reads the initial instant"
+        );
+        assert_eq!(
+            info.state[index(&STATE.map(|e| e.0), "position_m")],
+            task.env().episode().initial_position_m
+        );
+        assert_eq!((info.safety_events, info.reward_terms), Default::default());
+    }
+
+    #[test]
+    fn every_unit_is_the_one_its_name_ends_in() {
+        let suffixes = [
+            ("_m_per_s", "m/s"),
+            ("_m", "m"),
+            ("_s", "s"),
+            ("_pa", "Pa"),
+            ("_rpm", "rpm"),
+            ("_j", "J"),
+        ];
+        let entries = STATE.iter().map(|e| (e.0, e.1));
+        let entries = entries.chain(ENERGY.iter().map(|e| (e.0, e.1)));
+        for (name, unit) in entries.chain(REWARD_TERMS.iter().map(|e| (e.0, e.1))) {
+            let expected = suffixes.iter().find(|(s, _)| name.ends_with(s)).map_or("1", |(_, u)| u);
+            assert_eq!(unit, expected, "{name}");
+        }
     }
 
     #[test]

@@ -101,6 +101,14 @@
 //! naming the file and the key), and the drawn parameters are checked again like a preset.
 //! One relation is not enforced on draws: a dead zone scaled above 1 may end above the driver's
 //! saturation (`i_b > i_max`), a pump that never reaches full displacement.
+//!
+//! # Resolving a spec
+//!
+//! Every front end (the Python environments, `valveless show`, the deployment's binaries) reads
+//! a user's scenario through [`Scenario::resolve`]: a built-in name or a file path
+//! ([`ScenarioSource::from_spec`]), optionally with a preset and a control rate replacing the
+//! scenario's own, checked as a file would be. Suite scenarios by name are resolved on top of it
+//! by `valveless_bench::suite::Suite::resolve_scenario`.
 
 use std::path::{Path, PathBuf};
 
@@ -113,15 +121,19 @@ use crate::error::{EnvError, Result};
 use crate::params::PlantParams;
 use crate::reference::{RandomSegments, ReferenceSpec, SetPoint, Shaping};
 
-/// Built-in scenarios: (name, path in the repository, text).
 /// Highest control rate a scenario may ask for [Hz]: a period of at least one plant substep
 /// (0.575 ms at the default integrator) and some margin for finer substeps.
 pub const MAX_CONTROL_RATE_HZ: f64 = 10_000.0;
+
+/// Lowest control rate a scenario may ask for [Hz]: one step integrates the whole period
+/// (1 739 substeps at 1 Hz), so a vanishing rate would hang a single step.
+pub const MIN_CONTROL_RATE_HZ: f64 = 1.0;
 
 /// Most control periods one episode may have (duration × rate): its reference samples are
 /// held in memory (10⁶ periods are 5.6 h at 50 Hz).
 pub const MAX_EPISODE_PERIODS: f64 = 1e6;
 
+/// Built-in scenarios: (name, path in the repository, text).
 const SCENARIOS: &[(&str, &str, &str)] = &[
     (
         "extend-retract",
@@ -360,16 +372,19 @@ impl Episode {
         (self.duration_s * self.control_rate_hz).round() as usize
     }
 
-    /// Scheduled shaft speed at time `t_s` [rpm]: the last step at or before `t_s`.
+    /// Scheduled shaft speed at time `t_s` [rpm]: the last step at or before `t_s`. A step at
+    /// a period boundary takes effect in the period that starts there, even when k·T rounds to
+    /// just below the step's time (1e-12 s of slack).
     pub fn shaft_speed_at(&self, t_s: f64) -> f64 {
         self.shaft_speed_steps
             .iter()
-            .take_while(|s| s.time_s <= t_s)
+            .take_while(|s| s.time_s <= t_s + 1e-12)
             .last()
             .map_or(self.params.pump.shaft_speed_rpm, |s| s.speed_rpm)
     }
 
-    /// External force at time `t_s` [N]: the sum of the pulses active then.
+    /// External force at time `t_s` [N]: the sum of the pulses active then (`start_s` ≤ t <
+    /// `start_s + duration_s`).
     pub fn external_force_at(&self, t_s: f64) -> f64 {
         self.force_pulses
             .iter()
@@ -447,7 +462,7 @@ const DELAY: Slot = Slot {
         min: config::schema::Bound::Inclusive(0.0),
         max: config::schema::Bound::Inclusive(crate::sensors::MAX_DELAY_PERIODS as f64),
     },
-    why: "a delay is a whole number of control periods, at most the sensors' buffer",
+    why: "a delay is a whole number of control periods, at most the files' limit (sensors::MAX_DELAY_PERIODS)",
     whole: true,
 };
 const RANDOMIZE_SLOTS: [&Slot; 10] = [
@@ -495,6 +510,49 @@ const RANDOM_SEGMENTS_RANGES: [&str; 6] = [
 /// ⌊2¹²⁸/φ⌋ (module doc).
 const REFERENCE_STREAM_JUMP: u128 = 0x9e37_79b9_7f4a_7c15_f39c_c060_5ced_c834;
 
+/// Where a scenario comes from, as [`Scenario::resolve_source`] reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ScenarioSource {
+    /// A built-in scenario by name ([`Scenario::builtin_names`]).
+    Builtin(String),
+    /// A scenario file.
+    File(PathBuf),
+    /// Scenario content already parsed (a Python dict), named `origin` in messages.
+    Table {
+        /// The scenario in the file format.
+        table: toml::Table,
+        /// What messages call it (e.g. `scenario dict`).
+        origin: String,
+    },
+}
+
+impl ScenarioSource {
+    /// A spec as users write it. A built-in name is that scenario; so is any spec that neither
+    /// looks like a path (no `/` or `\`, no `.toml` ending) nor names an existing file, so a
+    /// mistyped name is `UnknownName` listing the built-ins, not a missing file; anything else
+    /// is a file.
+    pub fn from_spec(spec: &str) -> Self {
+        let looks_like_path = spec.ends_with(".toml") || spec.contains(['/', '\\']);
+        if Scenario::builtin_names().contains(&spec) || !(looks_like_path || Path::new(spec).is_file()) {
+            ScenarioSource::Builtin(spec.to_owned())
+        } else {
+            ScenarioSource::File(PathBuf::from(spec))
+        }
+    }
+}
+
+/// The entry of [`SCENARIOS`] named `name` (`UnknownName` lists them).
+fn builtin_entry(name: &str) -> Result<&'static (&'static str, &'static str, &'static str)> {
+    SCENARIOS
+        .iter()
+        .find(|(n, _, _)| *n == name)
+        .ok_or_else(|| EnvError::UnknownName {
+            kind: "scenario",
+            name: name.to_owned(),
+            available: Scenario::builtin_names().join(", "),
+        })
+}
+
 impl Scenario {
     /// Names of the built-in scenarios.
     pub fn builtin_names() -> &'static [&'static str] {
@@ -510,28 +568,13 @@ impl Scenario {
 
     /// A built-in scenario (`UnknownName` lists them).
     pub fn builtin(name: &str) -> Result<Self> {
-        let (_, origin, text) = SCENARIOS
-            .iter()
-            .find(|(n, _, _)| *n == name)
-            .ok_or_else(|| EnvError::UnknownName {
-                kind: "scenario",
-                name: name.to_owned(),
-                available: Self::builtin_names().join(", "),
-            })?;
+        let (_, origin, text) = builtin_entry(name)?;
         Self::from_toml_str(text, origin)
     }
 
     /// The text of a built-in scenario file.
     pub fn builtin_text(name: &str) -> Result<&'static str> {
-        SCENARIOS
-            .iter()
-            .find(|(n, _, _)| *n == name)
-            .map(|(_, _, t)| *t)
-            .ok_or_else(|| EnvError::UnknownName {
-                kind: "scenario",
-                name: name.to_owned(),
-                available: Self::builtin_names().join(", "),
-            })
+        builtin_entry(name).map(|(_, _, text)| *text)
     }
 
     /// Reads and checks a scenario file.
@@ -543,13 +586,81 @@ impl Scenario {
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
+    /// The scenario `spec` names (a built-in name or a file path, [`ScenarioSource::from_spec`]),
+    /// with `preset` and `control_rate_hz`, when given, replacing the scenario's own.
+    ///
+    /// A replacement is written into the scenario's table and the whole scenario is checked
+    /// again, so every range it checks against its plant (initial position inside the stroke, a
+    /// total mass above the platform mass, …) holds for the new preset too; messages then name
+    /// the origin as `<file> with preset = "<name>"` or `<file> with control_rate_hz = <rate>`.
+    /// An unknown preset is `UnknownName` listing the presets; an unknown built-in name lists
+    /// the built-in scenarios; a file that cannot be read is `Io` naming it.
+    ///
+    /// ```
+    /// use valveless_env::scenario::Scenario;
+    /// let s = Scenario::resolve("extend-retract", Some("ch3"), Some(100.0)).unwrap();
+    /// assert_eq!((s.control_rate_hz, s.nominal), (100.0, valveless_env::config::preset("ch3").unwrap()));
+    /// let e = Scenario::resolve("extend-retract", None, Some(0.0)).unwrap_err().to_string();
+    /// assert!(e.contains("with control_rate_hz = 0: field `control_rate_hz` = 0: must be > 0"), "{e}");
+    /// ```
+    pub fn resolve(spec: &str, preset: Option<&str>, control_rate_hz: Option<f64>) -> Result<Self> {
+        Self::resolve_source(&ScenarioSource::from_spec(spec), preset, control_rate_hz)
+    }
+
+    /// [`Scenario::resolve`] for a source already told apart (e.g. a Python dict as a table).
+    pub fn resolve_source(source: &ScenarioSource, preset: Option<&str>, control_rate_hz: Option<f64>) -> Result<Self> {
+        if let Some(name) = preset {
+            // An unknown name is an `UnknownName` listing the presets, not a scenario field error.
+            config::preset(name)?;
+        }
+        let replaced = preset.is_some() || control_rate_hz.is_some();
+        let (mut doc, mut origin) = match source {
+            ScenarioSource::Builtin(name) if !replaced => return Self::builtin(name),
+            ScenarioSource::File(path) if !replaced => return Self::from_file(path),
+            ScenarioSource::Builtin(name) => {
+                let (_, origin, text) = builtin_entry(name)?;
+                (config::parse_toml(text, origin)?, (*origin).to_owned())
+            }
+            ScenarioSource::File(path) => {
+                let origin = path.display().to_string();
+                let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
+                    path: origin.clone(),
+                    source,
+                })?;
+                (config::parse_toml(&text, &origin)?, origin)
+            }
+            ScenarioSource::Table { table, origin } => (table.clone(), origin.clone()),
+        };
+        if let Some(name) = preset {
+            doc.remove("preset_file");
+            doc.insert("preset".into(), toml::Value::String(name.to_owned()));
+            origin = format!("{origin} with preset = \"{name}\"");
+        }
+        if let Some(rate) = control_rate_hz {
+            doc.insert("control_rate_hz".into(), toml::Value::Float(rate));
+            origin = format!("{origin} with control_rate_hz = {}", fmt_num(rate));
+        }
+        Self::from_table(&doc, &origin)
+    }
+
     /// Parses and checks a scenario; `origin` names it in errors and, if it is a path, is where
     /// a relative `preset_file` is looked up.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
-        let doc = config::parse_toml(text, origin)?;
-        check_keys(&doc, TOP_KEYS, origin, "")?;
+        Self::from_table(&config::parse_toml(text, origin)?, origin)
+    }
+
+    /// Checks a scenario already parsed into a TOML table (a suite's inline definition, a
+    /// Python dict), as [`Scenario::from_toml_str`] checks its text.
+    pub fn from_table(doc: &toml::Table, origin: &str) -> Result<Self> {
+        Self::from_table_at(doc, origin, Path::new(origin).parent().unwrap_or(Path::new("")))
+    }
+
+    /// [`Scenario::from_table`] with a relative `preset_file` looked up in `dir` (the folder of
+    /// the file the table came from, when `origin` is not its path).
+    pub fn from_table_at(doc: &toml::Table, origin: &str, dir: &Path) -> Result<Self> {
+        check_keys(doc, TOP_KEYS, origin, "")?;
         let text_field = |key: &str| -> Result<String> {
-            let s = string(require(&doc, key, origin, "")?, origin, key)?;
+            let s = string(require(doc, key, origin, "")?, origin, key)?;
             if s.trim().is_empty() {
                 return Err(invalid(origin, key, "\"\"".to_owned(), "must not be empty"));
             }
@@ -585,8 +696,7 @@ impl Scenario {
             }
             (None, Some(f)) => {
                 let f = string(f, origin, "preset_file")?;
-                let base = Path::new(origin).parent().unwrap_or(Path::new(""));
-                let path = base.join(f);
+                let path = dir.join(f);
                 (PlantSource::File(path.clone()), config::load_preset_file(&path)?)
             }
         };
@@ -596,7 +706,7 @@ impl Scenario {
         };
         config::apply_overrides_at(&mut nominal, &overrides, origin, "overrides")?;
 
-        let control_rate_hz = positive(require(&doc, "control_rate_hz", origin, "")?, origin, "control_rate_hz")?;
+        let control_rate_hz = positive(require(doc, "control_rate_hz", origin, "")?, origin, "control_rate_hz")?;
         if control_rate_hz > MAX_CONTROL_RATE_HZ {
             return Err(invalid(
                 origin,
@@ -608,7 +718,18 @@ impl Scenario {
                 ),
             ));
         }
-        let duration_s = positive(require(&doc, "duration_s", origin, "")?, origin, "duration_s")?;
+        if control_rate_hz < MIN_CONTROL_RATE_HZ {
+            return Err(invalid(
+                origin,
+                "control_rate_hz",
+                fmt_num(control_rate_hz),
+                &format!(
+                    "must be ≥ {} Hz (one step integrates the whole period)",
+                    fmt_num(MIN_CONTROL_RATE_HZ)
+                ),
+            ));
+        }
+        let duration_s = positive(require(doc, "duration_s", origin, "")?, origin, "duration_s")?;
         if duration_s * control_rate_hz > MAX_EPISODE_PERIODS {
             return Err(invalid(
                 origin,
@@ -622,8 +743,19 @@ impl Scenario {
                 ),
             ));
         }
+        if (duration_s * control_rate_hz).round() < 1.0 {
+            return Err(invalid(
+                origin,
+                "duration_s",
+                fmt_num(duration_s),
+                &format!(
+                    "× control_rate_hz = {} gives no control period: an episode needs at least one",
+                    fmt_num(control_rate_hz)
+                ),
+            ));
+        }
         let initial_position_m = distribution(
-            require(&doc, "initial_position_m", origin, "")?,
+            require(doc, "initial_position_m", origin, "")?,
             origin,
             "initial_position_m",
         )?;
@@ -636,7 +768,7 @@ impl Scenario {
             "the rod starts inside the stroke",
         )?;
 
-        let reference = reference(require(&doc, "reference", origin, "")?, origin, &nominal)?;
+        let reference = reference(require(doc, "reference", origin, "")?, origin, &nominal)?;
         let randomize = match doc.get("randomize") {
             Some(v) => randomization(table(v, origin, "randomize")?, origin, &nominal)?,
             None => Randomization::default(),

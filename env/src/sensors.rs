@@ -6,7 +6,8 @@
 //!   samples its output, adds the noise left at the ADC and quantizes to the ADC step.
 //! - Shaft speed from the motor drive, with Gaussian noise.
 //! - A transport delay of whole control periods: the controller sees the sample taken `delay`
-//!   periods earlier (a fixed ring buffer: no allocation in the step).
+//!   periods earlier (a ring buffer of `delay + 1` samples, sized once at construction: no
+//!   allocation in the step, and any delay is exact).
 //!
 //! Noise comes from a seeded PCG stream owned by the sensors, so a seed fixes the episode.
 
@@ -17,7 +18,9 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-/// Largest supported transport delay [control periods].
+/// Largest transport delay a preset or scenario file may give [control periods]: 0.32 s at
+/// 50 Hz, far beyond the rig's 0–1 periods (DESIGN §2.5). Files refuse more, naming the field;
+/// [`Sensors`] delay exactly by whatever their parameters say.
 pub const MAX_DELAY_PERIODS: u32 = 16;
 
 /// What the controller sees at one sampling instant.
@@ -40,21 +43,20 @@ pub struct Measurement {
 pub struct Sensors {
     params: SensorParams,
     rng: Pcg64Mcg,
-    buffer: [Measurement; MAX_DELAY_PERIODS as usize + 1],
+    /// The last `delay_periods + 1` samples, `head` the newest.
+    buffer: Vec<Measurement>,
     head: usize,
 }
 
 impl Sensors {
-    /// Sensors with `params` and the noise stream of `seed`. Preset and scenario files refuse a
-    /// delay above [`MAX_DELAY_PERIODS`]; parameters built in code are capped to it.
+    /// Sensors with `params` and the noise stream of `seed`, delaying by exactly
+    /// `params.delay_periods` (files hold it to [`MAX_DELAY_PERIODS`]; parameters built in code
+    /// are taken as they are).
     pub fn new(params: SensorParams, seed: u64) -> Self {
         Self {
-            params: SensorParams {
-                delay_periods: params.delay_periods.min(MAX_DELAY_PERIODS),
-                ..params
-            },
+            params,
             rng: Pcg64Mcg::seed_from_u64(seed),
-            buffer: [Measurement::default(); MAX_DELAY_PERIODS as usize + 1],
+            buffer: vec![Measurement::default(); params.delay_periods as usize + 1],
             head: 0,
         }
     }
@@ -63,7 +65,7 @@ impl Sensors {
     pub fn reset(&mut self, plant: &Plant, seed: u64) -> Measurement {
         self.rng = Pcg64Mcg::seed_from_u64(seed);
         let m = self.sample_now(plant);
-        self.buffer = [m; MAX_DELAY_PERIODS as usize + 1];
+        self.buffer.fill(m);
         self.head = 0;
         m
     }
@@ -71,10 +73,12 @@ impl Sensors {
     /// Samples `plant` now and returns the measurement the controller sees (delayed).
     pub fn sample(&mut self, plant: &Plant) -> Measurement {
         let m = self.sample_now(plant);
-        self.head = (self.head + 1) % self.buffer.len();
+        // The buffer holds delay + 1 samples: the slot after the newest is the oldest, taken
+        // `delay_periods` samples ago.
+        let n = self.buffer.len();
+        self.head = (self.head + 1) % n;
         self.buffer[self.head] = m;
-        let delayed = (self.head + self.buffer.len() - self.params.delay_periods as usize) % self.buffer.len();
-        self.buffer[delayed]
+        self.buffer[(self.head + 1) % n]
     }
 
     fn sample_now(&mut self, plant: &Plant) -> Measurement {
@@ -114,6 +118,36 @@ fn quantize(x: f64, step: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_delay_beyond_the_file_limit_is_exact_not_capped() {
+        let mut params = crate::config::preset("testbed").unwrap();
+        params.sensors.position_noise_m = 1e-3;
+        params.sensors.position_resolution_m = 0.0;
+        let plant = Plant::new(params, 0.25);
+        let delay = MAX_DELAY_PERIODS as usize + 4;
+        let mut now = Sensors::new(params.sensors, 7);
+        let mut late = Sensors::new(
+            SensorParams {
+                delay_periods: delay as u32,
+                ..params.sensors
+            },
+            7,
+        );
+        let first = now.reset(&plant, 7);
+        assert_eq!(late.reset(&plant, 7), first);
+        let seen_now: Vec<Measurement> = (0..3 * delay).map(|_| now.sample(&plant)).collect();
+        let seen_late: Vec<Measurement> = (0..3 * delay).map(|_| late.sample(&plant)).collect();
+        assert!(
+            seen_late[..delay].iter().all(|m| *m == first),
+            "the reset sample fills the line"
+        );
+        assert_eq!(
+            seen_late[delay..],
+            seen_now[..2 * delay],
+            "{delay} periods late, exactly"
+        );
+    }
 
     #[test]
     fn quantize_rounds_to_step() {

@@ -191,14 +191,21 @@ impl TaskConfig {
     }
 }
 
-/// The outcome of one [`Task::step`].
+/// The task's verdict on one period: its reward and whether the episode ends.
+///
+/// The period itself is recorded once, by the environment ([`Env::last_step`], a
+/// [`crate::env::Step`]); this type holds only what the task adds to that record. It stays
+/// separate because reward and termination belong to the task, not to the machine: the same
+/// period judged with other [`RewardWeights`] or another `terminate_on_safety_event` gives
+/// another transition, and the benchmark and the deployed loop step the environment without one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transition {
     /// Reward of the period.
     pub reward: f64,
     /// The episode ended by a safety event.
     pub terminated: bool,
-    /// The episode reached its duration.
+    /// The episode reached its duration (the record's `finished`) without a safety event ending
+    /// it first.
     pub truncated: bool,
 }
 
@@ -230,7 +237,6 @@ pub struct Task {
     /// Pump current of the last command [mA] (0 at the start of an episode).
     previous_current_ma: f64,
     last_terms: RewardTerms,
-    last_events: StepEvents,
     done: bool,
 }
 
@@ -251,7 +257,6 @@ impl Task {
             observer,
             previous_current_ma: 0.0,
             last_terms: RewardTerms::default(),
-            last_events: StepEvents::default(),
             done: false,
         })
     }
@@ -274,7 +279,6 @@ impl Task {
         let o = self.env.observation();
         self.observer.sense(&o.measurement, &o.reference);
         self.last_terms = RewardTerms::default();
-        self.last_events = StepEvents::default();
         self.done = false;
         Ok(())
     }
@@ -368,7 +372,6 @@ impl Task {
         self.previous_current_ma = command.pump_current_ma;
         self.observer.sense(&o.measurement, &o.reference);
         self.last_terms = terms;
-        self.last_events = s.events;
         let truncated = step.finished && !terminated;
         self.done = terminated || truncated;
         Ok(Transition {
@@ -378,9 +381,9 @@ impl Task {
         })
     }
 
-    /// The true state (for `info`).
+    /// The true state at the end of the last period (at the start after a reset).
     pub fn state(&self) -> &PlantState {
-        self.env.plant().state()
+        &self.env.last_step().state
     }
 
     /// The energy account of the episode so far.
@@ -393,9 +396,9 @@ impl Task {
         &self.last_terms
     }
 
-    /// The safety events of the last step.
+    /// The safety events of the last step (none after a reset).
     pub fn events(&self) -> &StepEvents {
-        &self.last_events
+        &self.env.last_step().summary.events
     }
 
     /// Whether the episode has ended (terminated or truncated).

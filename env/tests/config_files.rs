@@ -483,7 +483,7 @@ fn other_physical_relations_and_ranges_are_checked() {
             "sensors",
             "delay_periods",
             r#"delay_periods = { value = 17, unit = "1", source = "x y z" }"#,
-            &["`sensors.delay_periods` = 17", "in [0, 16]", "sensors' buffer"],
+            &["`sensors.delay_periods` = 17", "in [0, 16]", "files' limit"],
         ),
         (
             "valves",

@@ -3,12 +3,39 @@
 //! training's evaluation, parity tests, distributed sweeps).
 
 use numpy::PyArray1;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use valveless_bench::BenchError;
 
-use crate::errors::guard_py;
+use crate::errors::{ConfigError, UnknownNameError, controller_to_py, guard_py, to_py};
 use crate::{inputs, layout};
+
+/// Converts a [`BenchError`] into the Python exception of its kind, the message unchanged:
+/// scenario and preset errors as [`to_py`] maps them, controller errors as
+/// [`controller_to_py`], a name the suite does not have as `UnknownNameError`, an unreadable
+/// file as `OSError`/`FileNotFoundError`, any other suite error as `ConfigError`, and a bad
+/// controller list or seed list as `ValueError`.
+pub fn bench_to_py(error: BenchError) -> PyErr {
+    let message = error.to_string();
+    match error {
+        BenchError::Env(e) => to_py(e),
+        BenchError::Controller(e) => controller_to_py(e),
+        BenchError::NoSuchScenario { .. } => UnknownNameError::new_err(message),
+        BenchError::Io { source, .. } => {
+            let errno = source.raw_os_error().unwrap_or(0);
+            if source.kind() == std::io::ErrorKind::NotFound {
+                PyFileNotFoundError::new_err((errno, message))
+            } else {
+                PyOSError::new_err((errno, message))
+            }
+        }
+        BenchError::NoControllers { .. } | BenchError::Seeds { .. } | BenchError::Threads { .. } => {
+            PyValueError::new_err(message)
+        }
+        _ => ConfigError::new_err(message),
+    }
+}
 
 /// Runs `controller` (any spec, `policy:<dir>` included) on `scenario` for episode `seed` as
 /// the benchmark does; `scenario` is resolved like the environments' (a built-in name, a
@@ -32,7 +59,7 @@ pub fn bench_run<'py>(
     let resolved = inputs::scenario(py, Some(scenario), suite, None, None)?;
     // The benchmark checks every controller up front; so does this (a bad spec or policy
     // directory is an error, not a failed run).
-    valveless_bench::bench::resolve_controllers(controller).map_err(PyValueError::new_err)?;
+    valveless_bench::bench::resolve_controllers(controller).map_err(bench_to_py)?;
     let (result, trace) =
         guard_py(|| Ok(py.detach(|| valveless_bench::bench::run_scenario(&name, &resolved, controller, seed))))?;
     let out = PyDict::new(py);

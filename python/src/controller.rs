@@ -8,12 +8,13 @@
 //! (valves included). So a controller stepped from Python gives bitwise the commands and the
 //! episode that the benchmark ranks.
 
-use pyo3::exceptions::PyValueError;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use valveless_controllers::{Controller, make};
 
-use crate::errors::guard_py;
+use crate::errors::{ControllerError, ControllerFailure, controller_to_py, guard_py, panic_message};
 use crate::task::{PyCommand, PyTask};
 
 /// Names of the registered controllers (compose them with `+`; learned policies are
@@ -44,18 +45,25 @@ impl PyController {
 #[pymethods]
 impl PyController {
     /// The controller `spec` (e.g. `"adaptive+vl"`, `"policy:policies/sac"`) for `task`'s
-    /// nominal plant; `config` is its configuration as a JSON object string.
+    /// nominal plant; `config` is its configuration as a JSON object string. Every error is a
+    /// `ControllerError` naming the controller (and the field and value).
     #[new]
     #[pyo3(signature = (spec, task, config = None))]
     fn new(spec: &str, task: Bound<'_, PyTask>, config: Option<&str>) -> PyResult<Self> {
         guard_py(|| {
             let config: serde_json::Value = match config {
                 None => serde_json::Value::Null,
-                Some(text) => serde_json::from_str(text)
-                    .map_err(|e| PyValueError::new_err(format!("controller config is not JSON: {e}")))?,
+                Some(text) => serde_json::from_str(text).map_err(|e| {
+                    ControllerError::new_err(format!("controller `{spec}`: configuration is not JSON: {e}"))
+                })?,
             };
+            if !(config.is_null() || config.is_object()) {
+                return Err(ControllerError::new_err(format!(
+                    "controller `{spec}`: configuration must be a JSON object of its fields, got {config}"
+                )));
+            }
             let prior = task.borrow().inner().env().episode().nominal;
-            let controller = make(spec, &prior, &config).map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let controller = make(spec, &prior, &config).map_err(controller_to_py)?;
             Ok(Self {
                 controller: std::sync::Mutex::new(controller),
                 task: task.unbind(),
@@ -68,15 +76,38 @@ impl PyController {
         self.controller().reset();
     }
 
-    /// The command for the task's current period, from its sensors and reference.
+    /// The command for the task's current period, from its sensors and reference; a
+    /// `ControllerFailure` if the controller panics or answers a non-finite command.
     fn act(&self, py: Python<'_>) -> PyResult<PyCommand> {
         let task = self.task.borrow(py);
         let env = task.inner().env();
         let o = env.observation();
         let mut controller = self.controller();
         let preview = env.reference_preview(controller.preview_periods());
-        let command =
-            guard_py(|| Ok(controller.update_with_preview(&o.measurement, &o.reference, preview, env.period_s())))?;
+        let command = catch_unwind(AssertUnwindSafe(|| {
+            controller.update_with_preview(&o.measurement, &o.reference, preview, env.period_s())
+        }))
+        .map_err(|payload| {
+            ControllerFailure::new_err(format!(
+                "controller `{}` failed in period {}: {}",
+                controller.name(),
+                o.period,
+                panic_message(payload.as_ref())
+            ))
+        })?;
+        for (field, value) in [
+            ("pump_current_ma", command.pump_current_ma),
+            ("valve_a", command.valve_a),
+            ("valve_b", command.valve_b),
+        ] {
+            if !value.is_finite() {
+                return Err(ControllerFailure::new_err(format!(
+                    "controller `{}` answered {field} = {value} in period {}: commands must be finite",
+                    controller.name(),
+                    o.period
+                )));
+            }
+        }
         Ok(PyCommand(command))
     }
 

@@ -2,54 +2,38 @@
 //! dict of the same content, or a scenario of a benchmark suite by name), an optional preset
 //! replacing the scenario's plant, an optional control rate, and the task options as JSON.
 //!
-//! A replaced preset or rate is written into the scenario's TOML table, and the whole scenario
-//! is read again (`Scenario::from_toml_str`), so every range the scenario checks against its
-//! plant (initial position inside the stroke, a total mass above the platform mass, …) is
-//! checked against the new preset too; the messages then name the origin as
-//! `<file> with preset = "<name>"`.
+//! The scenario is resolved as everywhere else: [`Scenario::resolve_source`] (a replaced preset
+//! or rate is checked against the whole scenario, messages name the origin as `<file> with
+//! preset = "<name>"`) and, with `suite`, [`Suite::scenario_as_defined`].
 
 use std::path::PathBuf;
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
-use valveless_env::config;
-use valveless_env::error::{EnvError, Result};
-use valveless_env::scenario::Scenario;
+use valveless_env::scenario::{Scenario, ScenarioSource};
 use valveless_env::task::TaskConfig;
 
-use crate::errors::{ConfigError, UnknownNameError, guard};
+use crate::bench::bench_to_py;
+use crate::errors::{ConfigError, guard};
 use valveless_bench::suite::Suite;
 
-/// Where the scenario text comes from.
-enum Source {
-    /// A built-in scenario.
-    Builtin(String),
-    /// A scenario file.
-    File(PathBuf),
-    /// A dict, already converted to a TOML table.
-    Table(toml::Table),
-}
-
 /// Reads the Python `scenario` argument (`None` = the built-in `randomized`).
-fn source(py: Python<'_>, scenario: Option<&Bound<'_, PyAny>>) -> PyResult<Source> {
+fn source(py: Python<'_>, scenario: Option<&Bound<'_, PyAny>>) -> PyResult<ScenarioSource> {
     let Some(scenario) = scenario.filter(|s| !s.is_none()) else {
-        return Ok(Source::Builtin("randomized".to_owned()));
+        return Ok(ScenarioSource::Builtin("randomized".to_owned()));
     };
     if let Ok(name) = scenario.cast::<PyString>() {
-        let name = name.to_str()?;
-        let looks_like_path = name.ends_with(".toml") || name.contains('/') || name.contains('\\');
-        if Scenario::builtin_names().contains(&name) || !looks_like_path {
-            // Not a path: a built-in name (an unknown one lists the built-ins).
-            return Ok(Source::Builtin(name.to_owned()));
-        }
-        return Ok(Source::File(PathBuf::from(name)));
+        return Ok(ScenarioSource::from_spec(name.to_str()?));
     }
     if let Ok(dict) = scenario.cast::<PyDict>() {
-        return dict_to_table(py, dict).map(Source::Table);
+        return dict_to_table(py, dict).map(|table| ScenarioSource::Table {
+            table,
+            origin: "scenario dict".to_owned(),
+        });
     }
     if let Ok(path) = scenario.extract::<PathBuf>() {
-        return Ok(Source::File(path));
+        return Ok(ScenarioSource::File(path));
     }
     Err(PyTypeError::new_err(format!(
         "scenario must be a built-in name, a path to a scenario .toml file or a dict, not {}",
@@ -98,27 +82,14 @@ fn find_null(value: &serde_json::Value, path: &mut Vec<String>) -> Option<String
     }
 }
 
-/// The text and origin of a source.
-fn text(source: &Source) -> Result<(String, String)> {
-    match source {
-        Source::Builtin(name) => {
-            let text = Scenario::builtin_text(name)?;
-            Ok((text.to_owned(), format!("built-in scenario `{name}`")))
-        }
-        Source::File(path) => {
-            let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
-                path: path.display().to_string(),
-                source,
-            })?;
-            Ok((text, path.display().to_string()))
-        }
-        Source::Table(table) => Ok((table.to_string(), "scenario dict".to_owned())),
-    }
-}
-
 /// The scenario `name` of the benchmark suite `suite` (a built-in name or a suite file), exactly
 /// as `valveless bench` runs it.
-fn suite_scenario(suite: &str, name: Option<&Bound<'_, PyAny>>) -> PyResult<Scenario> {
+fn suite_scenario(
+    suite: &str,
+    name: Option<&Bound<'_, PyAny>>,
+    preset: Option<&str>,
+    control_rate_hz: Option<f64>,
+) -> PyResult<Scenario> {
     let Some(name) = name.filter(|s| !s.is_none()) else {
         return Err(PyTypeError::new_err(format!(
             "suite={suite:?} needs scenario=<name of one of its scenarios>"
@@ -127,20 +98,11 @@ fn suite_scenario(suite: &str, name: Option<&Bound<'_, PyAny>>) -> PyResult<Scen
     let name: String = name.extract().map_err(|_| {
         PyTypeError::new_err("with suite=..., scenario must be the name of one of the suite's scenarios")
     })?;
-    let suite = Suite::load(suite).map_err(|e| ConfigError::new_err(e.to_string()))?;
-    match suite.scenario(&name) {
-        Some(s) => Ok(s.scenario.clone()),
-        None => Err(UnknownNameError::new_err(format!(
-            "suite `{}` has no scenario `{name}` (known: {})",
-            suite.info().name,
-            suite
-                .scenarios
-                .iter()
-                .map(|s| s.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ))),
-    }
+    let suite = Suite::load(suite).map_err(bench_to_py)?;
+    let s = suite
+        .scenario_as_defined(&name, preset, control_rate_hz)
+        .map_err(bench_to_py)?;
+    Ok(s.scenario.clone())
 }
 
 /// Reads the scenario, with `preset` and `control_rate_hz` replacing the scenario's own; with
@@ -153,57 +115,27 @@ pub fn scenario(
     control_rate_hz: Option<f64>,
 ) -> PyResult<Scenario> {
     if let Some(suite) = suite {
-        if preset.is_some() || control_rate_hz.is_some() {
-            return Err(ConfigError::new_err(format!(
-                "a scenario of suite `{suite}` runs as the suite defines it: leave preset and control_rate_hz unset"
-            )));
-        }
-        return suite_scenario(suite, scenario);
+        return suite_scenario(suite, scenario, preset, control_rate_hz);
     }
     let source = source(py, scenario)?;
-    guard(|| {
-        if let Some(rate) = control_rate_hz
-            && !(rate.is_finite() && rate > 0.0)
-        {
-            return Err(EnvError::InvalidValue {
-                origin: "arguments".into(),
-                field: "control_rate_hz".into(),
-                value: rate.to_string(),
-                reason: "must be finite and > 0".into(),
-            });
-        }
-        if let Some(name) = preset {
-            // An unknown name is an `UnknownName` listing the presets, not a scenario field error.
-            config::preset(name)?;
-        }
-        match (&source, preset, control_rate_hz) {
-            (Source::Builtin(name), None, None) => return Scenario::builtin(name),
-            (Source::File(path), None, None) => return Scenario::from_file(path),
-            _ => {}
-        }
-        let (text, mut origin) = text(&source)?;
-        let mut table: toml::Table = match text.parse() {
-            Ok(table) => table,
-            // Let the scenario reader report the syntax error with its position.
-            Err(_) => return Scenario::from_toml_str(&text, &origin),
-        };
-        if let Some(name) = preset {
-            table.remove("preset_file");
-            table.insert("preset".into(), toml::Value::String(name.to_owned()));
-            origin = format!("{origin} with preset = \"{name}\"");
-        }
-        if let Some(rate) = control_rate_hz {
-            table.insert("control_rate_hz".into(), toml::Value::Float(rate));
-        }
-        Scenario::from_toml_str(&table.to_string(), &origin)
-    })
+    guard(|| Scenario::resolve_source(&source, preset, control_rate_hz))
 }
 
-/// Reads the task options (`None` = defaults); unknown options are errors.
+/// Reads the task options (`None` = defaults): a JSON object; unknown options are errors.
 pub fn task_config(json: Option<&str>) -> PyResult<TaskConfig> {
     let config = match json {
         None => TaskConfig::default(),
-        Some(text) => serde_json::from_str(text).map_err(|e| ConfigError::new_err(format!("task config: {e}")))?,
+        Some(text) => {
+            let bad = |e: serde_json::Error| ConfigError::new_err(format!("task config: {e}"));
+            let value: serde_json::Value = serde_json::from_str(text).map_err(bad)?;
+            if !value.is_object() {
+                // serde would read a JSON array as the fields in order.
+                return Err(ConfigError::new_err(format!(
+                    "task config: must be a JSON object of options, got {value}"
+                )));
+            }
+            serde_json::from_value(value).map_err(bad)?
+        }
     };
     guard(|| config.validate())?;
     Ok(config)

@@ -12,8 +12,8 @@
 //!   to a task's sensors, answering with a [`task::PyCommand`] (`_core.Command`) that the task
 //!   applies as is (DESIGN §3: the same trait as the benchmark and the deployed loop);
 //! - [`bench::bench_run`] (`_core.bench_run`): one cell of the Rust benchmark, result and trace;
-//! - [`errors`]: every `EnvError` variant as a specific Python exception, panics as
-//!   `RuntimeError`;
+//! - [`errors`]: every `EnvError` and `ControllerError` variant as a specific Python exception,
+//!   panics as `RuntimeError`;
 //! - [`inputs`]: scenario (name, path or dict), preset, control rate and task options;
 //! - [`info`]: the `info` dicts of one environment and of a batch, from one table.
 //!
@@ -26,6 +26,7 @@ pub mod errors;
 pub mod info;
 pub mod inputs;
 pub mod layout;
+pub mod results;
 pub mod task;
 pub mod vector;
 
@@ -61,6 +62,17 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("PARALLEL_MIN_BATCH", valveless_env::vector::PARALLEL_MIN_BATCH)?;
+    m.add("MAX_PREVIEW_STEPS", valveless_env::task::MAX_PREVIEW_STEPS)?;
+    m.add("MAX_CONTROL_RATE_HZ", valveless_env::scenario::MAX_CONTROL_RATE_HZ)?;
+    m.add("MAX_EPISODE_PERIODS", valveless_env::scenario::MAX_EPISODE_PERIODS)?;
+    m.add("MIN_CONTROL_RATE_HZ", valveless_env::scenario::MIN_CONTROL_RATE_HZ)?;
+    m.add(
+        "DEFAULT_REWARD_WEIGHTS",
+        layout::to_python(py, &valveless_env::task::RewardWeights::default())?,
+    )?;
+    m.add("MAX_NUM_ENVS", vector::MAX_NUM_ENVS)?;
+    m.add("MAX_BATCH_PERIODS", vector::MAX_BATCH_PERIODS)?;
+    m.add("MAX_NUM_THREADS", vector::MAX_NUM_THREADS)?;
     m.add("OBSERVATION_LAYOUT_VERSION", valveless_env::observation::LAYOUT_VERSION)?;
     m.add_class::<task::PyTask>()?;
     m.add_class::<vector::PyVecTask>()?;
@@ -68,10 +80,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<task::PyCommand>()?;
     m.add_function(wrap_pyfunction!(controller::controller_names, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_run, m)?)?;
+    results::register(m)?;
     m.add("ConfigError", py.get_type::<errors::ConfigError>())?;
     m.add("UnknownNameError", py.get_type::<errors::UnknownNameError>())?;
     m.add("InvalidInputError", py.get_type::<errors::InvalidInputError>())?;
     m.add("ResetNeeded", py.get_type::<errors::ResetNeeded>())?;
+    m.add("ControllerError", py.get_type::<errors::ControllerError>())?;
+    m.add("ControllerFailure", py.get_type::<errors::ControllerFailure>())?;
     m.add_function(wrap_pyfunction!(preset_names, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_names, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_text, m)?)?;

@@ -19,11 +19,56 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::{Arc, OnceLock};
 use valveless_env::EnvError;
+use valveless_env::scenario::Scenario;
 use valveless_env::task::ObservationField;
 use valveless_env::vector::{AutoReset, BatchOutput, PARALLEL_MIN_BATCH, VecTask};
 
 use crate::errors::{InvalidInputError, guard, guard_py};
 use crate::{info, inputs, layout};
+
+/// Most environments one batch may hold: more than a CPU batch steps usefully, and a bound that
+/// keeps a mistyped count from allocating the machine away.
+pub const MAX_NUM_ENVS: usize = 65_536;
+
+/// Most control periods a batch's episodes may hold together (environments × periods per
+/// episode): each task keeps its episode's reference samples, about 24 bytes a period, so the
+/// bound is about 2.4 GB.
+pub const MAX_BATCH_PERIODS: usize = 100_000_000;
+
+/// Most threads a batch may start (0 = one per core): beyond the cores they only wait.
+pub const MAX_NUM_THREADS: usize = 1024;
+
+/// Refuses batch sizes that would exhaust memory or threads (the limits above), before anything
+/// is allocated; the message names the argument, its value and the limit.
+fn check_sizes(scenario: &Scenario, num_envs: usize, num_threads: usize) -> PyResult<()> {
+    let invalid = |field: &str, value: usize, rule: String| {
+        Err(InvalidInputError::new_err(format!(
+            "invalid input `{field}` = {value}: {rule}"
+        )))
+    };
+    if num_envs > MAX_NUM_ENVS {
+        return invalid("num_envs", num_envs, format!("must be ≤ {MAX_NUM_ENVS}"));
+    }
+    if num_threads > MAX_NUM_THREADS {
+        return invalid(
+            "num_threads",
+            num_threads,
+            format!("must be ≤ {MAX_NUM_THREADS} (0 = one per core)"),
+        );
+    }
+    let periods = (scenario.duration_s * scenario.control_rate_hz).round() as usize;
+    if num_envs.saturating_mul(periods) > MAX_BATCH_PERIODS {
+        return invalid(
+            "num_envs",
+            num_envs,
+            format!(
+                "{num_envs} environments × {periods} periods per episode is more than the {MAX_BATCH_PERIODS} \
+                 reference samples a batch may hold: fewer environments or shorter episodes"
+            ),
+        );
+    }
+    Ok(())
+}
 
 /// A batch of tasks on one scenario and configuration, stepped in parallel (DESIGN §4).
 #[pyclass(module = "valveless._core", name = "VecTask")]
@@ -58,6 +103,18 @@ impl PyVecTask {
             Err(InvalidInputError::new_err(format!(
                 "invalid input `{name}`: shape {shape:?}, expected {expected:?} (num_envs, size)"
             )))
+        }
+    }
+
+    fn check_index(&self, index: usize) -> PyResult<()> {
+        if index < self.inner.num_envs() {
+            Ok(())
+        } else {
+            Err(crate::errors::to_py(EnvError::InvalidInput {
+                field: "index",
+                value: index as f64,
+                reason: "no such environment",
+            }))
         }
     }
 
@@ -182,12 +239,14 @@ fn actions_of(actions: &PyReadonlyArray2<'_, f32>) -> Vec<f32> {
 
 #[pymethods]
 impl PyVecTask {
-    /// `len(seeds)` tasks, task i first seeded with `seeds[i]`.
+    /// `len(seeds)` tasks, task i first seeded with `seeds[i]` (at most `MAX_NUM_ENVS`, and
+    /// at most `MAX_BATCH_PERIODS` control periods in all the episodes together).
     ///
     /// `autoreset`: `"next-step"` (gymnasium's default: the step after an episode ends resets
     /// that environment, ignores its action and returns reward 0) or `"same-step"` (it resets
     /// within the step that ended it; the last observation goes to `final_obs`).
-    /// `num_threads`: threads of this batch's pool (0 = one per core).
+    /// `num_threads`: threads of this batch's pool (0 = one per core, at most
+    /// `MAX_NUM_THREADS`).
     #[new]
     #[pyo3(signature = (scenario=None, *, seeds, suite=None, preset=None, control_rate_hz=None, config=None, autoreset="next-step", num_threads=0))]
     #[allow(clippy::too_many_arguments)]
@@ -212,6 +271,7 @@ impl PyVecTask {
             }
         };
         let scenario = inputs::scenario(py, scenario, suite, preset, control_rate_hz)?;
+        check_sizes(&scenario, seeds.len(), num_threads)?;
         let config = inputs::task_config(config)?;
         let inner =
             py.detach(|| std::panic::catch_unwind(|| VecTask::new(&scenario, config, &seeds, autoreset, num_threads)));
@@ -340,6 +400,7 @@ impl PyVecTask {
     /// step (true state, energy account, safety events, reward terms of its final period), or
     /// `None` if it did not end then.
     fn final_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.check_index(index)?;
         match self.inner.final_info(index) {
             Some(ended) => guard_py(|| info::single(py, ended)).map(Some),
             None => Ok(None),
@@ -348,14 +409,8 @@ impl PyVecTask {
 
     /// The drawn episode of environment `index`, as a dict.
     fn episode<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyAny>> {
-        let task = self.inner.tasks().get(index).ok_or_else(|| {
-            crate::errors::to_py(EnvError::InvalidInput {
-                field: "index",
-                value: index as f64,
-                reason: "no such environment",
-            })
-        })?;
-        layout::to_python(py, task.env().episode())
+        self.check_index(index)?;
+        layout::to_python(py, self.inner.tasks()[index].env().episode())
     }
 
     /// The task options in effect, as a dict (`TaskConfig`).

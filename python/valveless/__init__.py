@@ -9,10 +9,12 @@ hydraulic cylinders, on the Rust simulation of the ``valveless-env`` crate.
 
 - :class:`SingleRodEnv` (``valveless/SingleRod-v0``) and its Rust-batched vector environment
   :class:`SingleRodVectorEnv` (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``);
-- the exceptions of the Rust core: :class:`ConfigError` (a ``ValueError``: scenario, preset or
-  option problems, naming the field), :class:`UnknownNameError` (an unknown preset or scenario
-  name), :class:`InvalidInputError` (a ``ValueError``: bad actions, seeds, sizes) and
-  :class:`ResetNeeded` (a ``RuntimeError``: stepping a finished episode);
+- the exceptions of the Rust core (``docs/python.md``, "Errors"): :class:`ConfigError` (a
+  ``ValueError``: scenario, preset or option problems, naming the field), :class:`UnknownNameError`
+  (an unknown preset or scenario name), :class:`InvalidInputError` (a ``ValueError``: bad
+  actions, seeds, sizes), :class:`ResetNeeded` (a ``RuntimeError``: stepping a finished
+  episode), :class:`ControllerError` (a ``ValueError``: a controller that cannot be built) and
+  :class:`ControllerFailure` (a ``RuntimeError``: a controller that failed while acting);
 - :class:`Command`: a physical command (pump current, valve openings) that ``env.step`` applies
   as is — what the controllers of :mod:`valveless.controllers` answer;
 - :func:`scenario_names`, :func:`preset_names`, :func:`scenario_text`, :func:`preset_text`: the
@@ -24,6 +26,8 @@ import gymnasium
 from valveless._core import (
     Command,
     ConfigError,
+    ControllerError,
+    ControllerFailure,
     InvalidInputError,
     ResetNeeded,
     UnknownNameError,
@@ -50,6 +54,8 @@ __all__ = [
     "ENV_ID",
     "Command",
     "ConfigError",
+    "ControllerError",
+    "ControllerFailure",
     "InvalidInputError",
     "ResetNeeded",
     "SingleRodEnv",

@@ -19,6 +19,22 @@ import numpy.typing as npt
 __version__: Final[str]
 #: Below this many environments a :class:`VecTask` steps on the calling thread.
 PARALLEL_MIN_BATCH: Final[int]
+#: Most environments of a :class:`VecTask`.
+MAX_NUM_ENVS: Final[int]
+#: Most control periods of all episodes of a :class:`VecTask` together (environments × periods).
+MAX_BATCH_PERIODS: Final[int]
+#: Most threads of a :class:`VecTask` (``num_threads``).
+MAX_NUM_THREADS: Final[int]
+#: Most reference preview samples in an observation (``preview_steps``).
+MAX_PREVIEW_STEPS: Final[int]
+#: The reward weights of ``TaskConfig`` and their defaults (``reward_weights`` keys).
+DEFAULT_REWARD_WEIGHTS: Final[dict[str, float]]
+#: Lowest control rate of a scenario [Hz].
+MIN_CONTROL_RATE_HZ: Final[float]
+#: Highest control rate of a scenario [Hz].
+MAX_CONTROL_RATE_HZ: Final[float]
+#: Most control periods of one episode (duration × rate).
+MAX_EPISODE_PERIODS: Final[float]
 
 #: Version of the observation layout (``env/src/observation.rs``).
 OBSERVATION_LAYOUT_VERSION: Final[int]
@@ -34,6 +50,13 @@ class InvalidInputError(ValueError):
 
 class ResetNeeded(RuntimeError):
     """``step`` on an episode that has ended: call ``reset`` first."""
+
+class ControllerError(ValueError):
+    """A controller that cannot be built: unknown name, a part named twice, a configuration that
+    is not a JSON object, has unknown fields or a value out of range, an unreadable policy."""
+
+class ControllerFailure(RuntimeError):
+    """A controller that failed in ``act``: a panic in its update or a non-finite command."""
 
 ScenarioInput = str | os.PathLike[str] | dict[str, Any]
 Info = dict[str, Any]
@@ -115,7 +138,10 @@ class Task:
         """Rebuilds the state of a :meth:`replay_state` on a task with the same arguments."""
 
 class VecTask:
-    """``len(seeds)`` environments stepped in one call on ``num_threads`` threads, GIL released."""
+    """``len(seeds)`` environments stepped in one call on ``num_threads`` threads, GIL released.
+
+    Sizes beyond :data:`MAX_NUM_ENVS`, :data:`MAX_BATCH_PERIODS` or :data:`MAX_NUM_THREADS` are an
+    :class:`InvalidInputError` before anything is allocated."""
 
     def __init__(
         self,
@@ -207,10 +233,12 @@ class Command:
 class Controller:
     """A controller of the leaderboard reading a Task's sensors (``policy:<dir>`` included)."""
 
-    def __init__(self, spec: str, task: Task, config: str | None = None) -> None: ...
+    def __init__(self, spec: str, task: Task, config: str | None = None) -> None:
+        """Raises :class:`ControllerError` naming the controller, field and value."""
     def reset(self) -> None: ...
     def act(self) -> Command:
-        """The command for the task's current period, from its measurement and reference."""
+        """The command for the task's current period, from its measurement and reference;
+        :class:`ControllerFailure` if the controller panics or answers a non-finite command."""
     @property
     def name(self) -> str: ...
     @property
@@ -221,3 +249,25 @@ def bench_run(
     scenario: ScenarioInput, controller: str, seed: int, *, suite: str | None = None
 ) -> dict[str, Any]:
     """One benchmark cell: ``{"result": run entry of a results file, "trace": {column: array}}``."""
+
+# Sweeps (python/src/results.rs): the benchmark's cells one at a time and its results file.
+def suite_info(suite: str, *, suite_text: str | None = None) -> dict[str, Any]:
+    """``name``, ``version``, ``origin``, ``builtin`` and the ``scenarios`` (names, in order)."""
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds`` as ``valveless bench`` reads it (``5``, ``101..105``, ``1,7,9``)."""
+def resolve_controllers(controllers: str) -> list[str]:
+    """A comma-separated list checked (each built once), ``all`` expanded."""
+def seed_overlap_warnings(controllers: list[str], seeds: list[int]) -> list[str]: ...
+def bench_cells(
+    suite: str, cells: list[tuple[str, str, int]], *, suite_text: str | None = None,
+    config: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """The run entries of (controller, scenario, seed) cells, as ``valveless bench`` runs them."""
+def bench_suite(suite: str, controllers: list[str], seeds: list[int], *, suite_text: str | None = None) -> str:
+    """``valveless bench --json``'s file text, run on this machine's threads."""
+def bench_results(
+    suite: str, controllers: list[str], seeds: list[int], runs: list[dict[str, Any]], wall_time_s: float,
+    *, suite_text: str | None = None,
+) -> str:
+    """The results file's text of runs made elsewhere (every cell exactly once)."""
+def leaderboard_markdown(results: str, *, scenarios: bool = False) -> str: ...

@@ -36,11 +36,13 @@ behaviour cloning or residual policies).
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
 
 import gymnasium
 
 from valveless import _core
+from valveless._core import ControllerError
 
 __all__ = ["Controller", "make", "names"]
 
@@ -63,7 +65,22 @@ class Controller:
             raise TypeError(
                 f"env must be a valveless SingleRod environment, got {type(env.unwrapped).__name__}"
             )
-        self._controller = _core.Controller(spec, core, json.dumps(config) if config else None)
+        if not isinstance(spec, str):
+            raise TypeError(
+                f"spec must be a controller name such as 'adaptive+vl', not {type(spec).__name__}"
+            )
+        if config is not None and not isinstance(config, dict):
+            raise ControllerError(
+                f"controller `{spec}`: config must be a dict of its fields, got {config!r}"
+            )
+        _check_finite(spec, config or {}, "")
+        try:
+            text = json.dumps(config) if config else None
+        except (TypeError, ValueError) as e:
+            raise ControllerError(
+                f"controller `{spec}`: configuration is not JSON-serializable: {e}"
+            ) from None
+        self._controller = _core.Controller(spec, core, text)
 
     @property
     def name(self) -> str:
@@ -90,8 +107,26 @@ class Controller:
         return dict(self._controller.diagnostics())
 
 
+def _check_finite(spec: str, config: Any, path: str) -> None:
+    """NaN and inf cannot travel through JSON to the controller's own range checks: name the field
+    here instead (``controller `p`: invalid configuration: gain_per_m = nan: must be finite``)."""
+    if isinstance(config, dict):
+        for key, value in config.items():
+            _check_finite(spec, value, f"{path}.{key}" if path else str(key))
+    elif isinstance(config, (list, tuple)):
+        for i, value in enumerate(config):
+            _check_finite(spec, value, f"{path}[{i}]")
+    elif isinstance(config, float) and not math.isfinite(config):
+        raise ControllerError(
+            f"controller `{spec}`: invalid configuration: {path} = {config}: must be finite"
+        )
+
+
 def make(spec: str, env: gymnasium.Env | None = None, **config: Any) -> Controller:
     """A controller ``spec`` (e.g. ``"adaptive+vl"``, ``"policy:policies/sac"``) for ``env``
-    (default: a fresh default ``valveless/SingleRod-v0``), configured by ``config``; unknown
-    names or options raise ``ValueError`` naming them."""
+    (default: a fresh default ``valveless/SingleRod-v0``), configured by ``config``. An unknown
+    name, a part named twice, an unknown option or a value out of range raises
+    :class:`valveless.ControllerError` (a ``ValueError``) naming the controller, the field and
+    the value; a controller that fails in ``act`` raises :class:`valveless.ControllerFailure`
+    (a ``RuntimeError``)."""
     return Controller(spec, env, config or None)

@@ -15,6 +15,7 @@ import json
 import math
 import numbers
 import os
+import reprlib
 import secrets
 from collections import deque
 from collections.abc import Mapping
@@ -25,7 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from valveless import _core
-from valveless._core import InvalidInputError
+from valveless._core import ConfigError, InvalidInputError
 
 #: Keyword arguments of the environments and their defaults (the ``env_config`` keys).
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -63,27 +64,35 @@ def resolve_options(
     allowed = set(given)
     unknown = sorted(str(k) for k in env_config if k not in allowed)
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"env_config: unknown option(s) {', '.join(map(repr, unknown))} "
             f"(known: {', '.join(sorted(allowed))})"
         )
     for key, value in env_config.items():
         default = DEFAULT_OPTIONS.get(key, None)
         if given[key] is not default and given[key] != default:
-            raise ValueError(f"option {key!r} given both in env_config and as a keyword argument")
+            raise ConfigError(f"option {key!r} given both in env_config and as a keyword argument")
         options[key] = value
     return options
 
 
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{name} must be an integer ≥ {minimum}, got {value!r}")
+def check_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> int:
+    """``value`` as an int in [minimum, maximum], else a :class:`ConfigError` naming ``name``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Integral)
+        or value < minimum
+        or (maximum is not None and value > maximum)
+    ):
+        bound = f"≥ {minimum}" if maximum is None else f"≥ {minimum} and ≤ {maximum}"
+        raise ConfigError(f"{name} must be an integer {bound}, got {reprlib.repr(value)}")
     return int(value)
 
 
-def _check_bool(name: str, value: Any) -> bool:
+def check_bool(name: str, value: Any) -> bool:
+    """``value`` as a bool (``bool`` or ``numpy.bool_`` only), else a :class:`ConfigError`."""
     if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+        raise ConfigError(f"{name} must be True or False, got {reprlib.repr(value)}")
     return bool(value)
 
 
@@ -93,7 +102,7 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
     ``control_rate_hz``, ``config`` as JSON). Errors name the offending option."""
     unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
     if unknown:
-        raise ValueError(f"unknown option(s) {', '.join(map(repr, unknown))}")
+        raise ConfigError(f"unknown option(s) {', '.join(map(repr, unknown))}")
     o = {**DEFAULT_OPTIONS, **options}
     scenario = o["scenario"]
     if isinstance(scenario, Mapping):
@@ -116,29 +125,41 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
     rate = o["control_rate_hz"]
     if rate is not None:
         if isinstance(rate, bool) or not isinstance(rate, numbers.Real):
-            raise ValueError(f"control_rate_hz must be a number, got {rate!r}")
-        rate = float(rate)
+            raise ConfigError(f"control_rate_hz must be a number, got {reprlib.repr(rate)}")
+        rate = _as_float(rate)
         if not (math.isfinite(rate) and rate > 0):
-            raise ValueError(f"control_rate_hz must be finite and > 0, got {rate!r}")
-    if o["pump_action"] not in ("current", "displacement"):
-        raise ValueError(
-            f"pump_action must be 'current' or 'displacement', got {o['pump_action']!r}"
+            raise ConfigError(f"control_rate_hz must be finite and > 0, got {rate!r}")
+    if not isinstance(o["pump_action"], str) or o["pump_action"] not in ("current", "displacement"):
+        raise ConfigError(
+            f"pump_action must be 'current' or 'displacement', got {reprlib.repr(o['pump_action'])}"
         )
     weights = o["reward_weights"]
     if weights is None:
         weights = {}
     elif not isinstance(weights, Mapping):
         raise TypeError(f"reward_weights must be a dict or None, not {type(weights).__name__}")
+    unknown = sorted(str(k) for k in weights if k not in _core.DEFAULT_REWARD_WEIGHTS)
+    if unknown:
+        raise ConfigError(
+            f"reward_weights: unknown key(s) {', '.join(map(repr, unknown))} "
+            f"(known: {', '.join(_core.DEFAULT_REWARD_WEIGHTS)})"
+        )
     for key, value in weights.items():
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-            raise ValueError(f"reward_weights[{key!r}] must be a finite number, got {value!r}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, numbers.Real)
+            or not math.isfinite(_as_float(value))
+        ):
+            raise ConfigError(
+                f"reward_weights[{key!r}] must be a finite number, got {reprlib.repr(value)}"
+            )
     config = {
-        "preview_steps": _check_int("preview_steps", o["preview_steps"], 0),
-        "preview_stride": _check_int("preview_stride", o["preview_stride"], 1),
+        "preview_steps": check_int("preview_steps", o["preview_steps"], 0, _core.MAX_PREVIEW_STEPS),
+        "preview_stride": check_int("preview_stride", o["preview_stride"], 1),
         "pump_action": o["pump_action"],
-        "valve_actions": _check_bool("valve_actions", o["valve_actions"]),
+        "valve_actions": check_bool("valve_actions", o["valve_actions"]),
         "reward": {str(k): float(v) for k, v in weights.items()},
-        "terminate_on_safety_event": _check_bool(
+        "terminate_on_safety_event": check_bool(
             "terminate_on_safety_event", o["terminate_on_safety_event"]
         ),
     }
@@ -149,6 +170,47 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
         "control_rate_hz": rate,
         "config": json.dumps(config, allow_nan=False),
     }
+
+
+def _as_float(value: numbers.Real) -> float:
+    """``float(value)``, with an int too large for a float as infinity."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
+
+
+def as_actions(action: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``action`` as the float32 array of ``shape`` that the Rust task takes, or an
+    :class:`InvalidInputError` naming ``name``: not numbers (strings, None, ragged lists,
+    complex), or the wrong shape. A float32 array passes as is; anything else is read as float64
+    and clipped to [−1, 1] before the cast, so a large finite entry clips as documented instead
+    of overflowing to inf. NaN and inf pass through, for the task to reject by index and value."""
+    if isinstance(action, np.ndarray) and action.dtype == np.float32:
+        a = action
+    else:
+        try:
+            raw = np.asarray(action)
+            if raw.dtype.kind not in "biufO":
+                raise TypeError(f"dtype {raw.dtype}")
+            if raw.dtype.kind == "O" and not all(isinstance(x, numbers.Real) for x in raw.flat):
+                # astype would read None as NaN and a numeric string as its number.
+                raise TypeError("entries that are not numbers")
+            values = raw.astype(np.float64)
+        except (TypeError, ValueError, OverflowError) as e:
+            raise InvalidInputError(
+                f"invalid input `{name}`: {reprlib.repr(action)} is not an array of real numbers ({e})"
+            ) from None
+        a = np.where(np.isfinite(values), np.clip(values, -1.0, 1.0), values).astype(np.float32)
+    if a.shape != shape:
+        if len(shape) == 2:
+            layout = "(num_envs, action size)"
+        elif shape == (1,):
+            layout = "(pump)"
+        else:
+            layout = "(pump, valve a, valve b)"
+        raise InvalidInputError(f"invalid input `{name}`: shape {a.shape}, expected {shape} {layout}")
+    return a
 
 
 def observation_space(core: _core.Task | _core.VecTask) -> spaces.Box:
@@ -172,7 +234,9 @@ def check_seed(seed: Any) -> int | None:
     if seed is None:
         return None
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise InvalidInputError(
+            f"invalid input `seed`: must be a non-negative integer, got {reprlib.repr(seed)}"
+        )
     return int(seed) % 2**64
 
 
@@ -185,7 +249,7 @@ def reject_options(options: Mapping[str, Any] | None) -> None:
     """``reset(options=...)``: no option is supported; an unknown one is an error naming it."""
     if options:
         names = ", ".join(repr(k) for k in options)
-        raise ValueError(
+        raise ConfigError(
             f"unknown reset option(s) {names}: valveless/SingleRod-v0 takes no reset options; "
             "change the episodes through the scenario (its [randomize] and [overrides] tables)"
         )
@@ -325,11 +389,16 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
       levels) next to the pressure plane p_a–p_b with the diagonal p_a = p_b and the trajectory
       of the last 5 s (thesis Fig. 4.12).
 
-    Bad arguments raise ``ValueError``/``TypeError`` naming the option; scenario and preset
-    problems raise ``valveless.ConfigError`` (a ``ValueError``; unknown names:
-    ``valveless.UnknownNameError``), a missing file ``FileNotFoundError``, a bad action
+    Bad arguments raise ``valveless.ConfigError`` (a ``ValueError``) naming the option, its
+    value and the rule (a wrong type for ``scenario``, ``suite`` or ``preset``: ``TypeError``),
+    as do scenario and preset problems (unknown names: ``valveless.UnknownNameError``); a
+    missing file raises ``FileNotFoundError``, a bad action or seed
     ``valveless.InvalidInputError`` (a ``ValueError``), and stepping a finished episode
-    ``valveless.ResetNeeded`` (a ``RuntimeError``).
+    ``valveless.ResetNeeded`` (a ``RuntimeError``). Sizes are bounded (constants of
+    ``valveless._core``): ``control_rate_hz`` in [``MIN_CONTROL_RATE_HZ``,
+    ``MAX_CONTROL_RATE_HZ``] (1 Hz … 10 kHz), at least one period per episode,
+    ``preview_steps`` ≤ ``MAX_PREVIEW_STEPS`` (1000), an episode ≤ ``MAX_EPISODE_PERIODS``
+    (10⁶) control periods.
 
     The environment pickles: the copy is rebuilt from the constructor arguments and brought to
     the same state (same episode, same step, same ``np_random``) by replaying the episode's
@@ -377,7 +446,7 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         options = resolve_options(env_config, given)
         render_mode = options.pop("render_mode")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
+            raise ConfigError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
@@ -396,9 +465,10 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        episode_seed = check_seed(seed)
         reject_options(options)
-        self._core.reset(check_seed(seed))
+        super().reset(seed=None if seed is None else int(seed))
+        self._core.reset(episode_seed)
         info = self._core.info()
         if self.render_mode is not None:
             self._trail.clear()
@@ -414,12 +484,7 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             if self.render_mode is not None:
                 self._remember(info)
             return obs, reward, terminated, truncated, info
-        a = np.asarray(action, dtype=np.float32)
-        if a.shape != self._action_shape:
-            raise InvalidInputError(
-                f"invalid input `action`: shape {a.shape}, expected {self._action_shape} "
-                + ("(pump)" if self._action_shape == (1,) else "(pump, valve a, valve b)")
-            )
+        a = as_actions(action, self._action_shape, "action")
         obs, reward, terminated, truncated, info = self._core.transition(a)
         if self.render_mode is not None:
             self._remember(info)

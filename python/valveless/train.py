@@ -29,7 +29,7 @@ import shutil
 import sys
 import time
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -205,9 +205,12 @@ def evaluate(policy_dir: Path, evaluation: Mapping[str, Any]) -> dict[str, float
 def train(
     config: Mapping[str, Any], *, timesteps: int, seed: int, out: Path, threads: int = 1,
     progress: bool = True, tensorboard: str | None = None, command: str = "",
+    on_evaluation: Callable[[Mapping[str, Any], Mapping[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Trains, evaluates and exports; returns the summary written to ``curves.json``.
-    ``command`` is recorded in the manifest (how the run was started)."""
+    ``command`` is recorded in the manifest (how the run was started). ``on_evaluation(point,
+    best)`` is called after each evaluation, once ``out`` holds its files (a sweep reports the
+    score from there)."""
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
@@ -320,6 +323,8 @@ def train(
             f"{result['failed']} failed), best {best['score']:.2f}",
             flush=True,
         )
+        if on_evaluation is not None:
+            on_evaluation(point, best)
 
     every = int(config["eval"]["every_steps"])
 
@@ -385,7 +390,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch and batch threads (1 = reproducible)")
     parser.add_argument("--tensorboard", default=None, help="TensorBoard log folder (needs tensorboard)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--tune", default=None, metavar="SWEEP_TOML",
+                        help="a Ray Tune sweep of this training (valveless.distributed.tune); the best trial goes to --out")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="with --tune: the Ray cluster (auto, HOST:PORT, ray://HOST:PORT; default local)")
     args = parser.parse_args(argv)
+    if args.ray is not None and args.tune is None:
+        parser.error(f"--ray {args.ray}: a single training runs here; --ray is for a sweep (--tune SWEEP_TOML)")
     if args.timesteps < 1:
         parser.error(f"--timesteps must be ≥ 1, got {args.timesteps}")
     if args.seed < 0:
@@ -409,6 +420,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ImportError:
             progress = False
     command = " ".join(["python -m valveless.train", *(argv if argv is not None else sys.argv[1:])])
+    if args.tune is not None:
+        from valveless.distributed import tune
+
+        try:
+            report = tune.tune_training(args.tune, config, timesteps=args.timesteps, seed=args.seed,
+                                        out=Path(args.out), address=args.ray or "local", command=command)
+        except (tune.TuneConfigError, FileNotFoundError, ImportError, ConnectionError) as e:
+            parser.error(str(e))
+        print(report)
+        return 0
     summary = train(config, timesteps=args.timesteps, seed=args.seed, out=Path(args.out),
                     threads=args.threads, progress=progress, tensorboard=args.tensorboard,
                     command=command)

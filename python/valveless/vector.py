@@ -11,7 +11,8 @@ with the same seeds and actions.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+import reprlib
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,9 +20,11 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from valveless import _core
-from valveless._core import InvalidInputError
+from valveless._core import ConfigError, InvalidInputError
 from valveless.envs import (
     action_space,
+    as_actions,
+    check_bool,
     check_seed,
     core_arguments,
     observation_space,
@@ -40,6 +43,11 @@ def episode_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> lis
         return None
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
         seeds: list[int | None] = [int(seed) + i for i in range(num_envs)]
+    elif isinstance(seed, (str, bytes)) or not isinstance(seed, Iterable):
+        raise InvalidInputError(
+            f"invalid input `seed`: an integer, a list of {num_envs} integers or None, "
+            f"got {reprlib.repr(seed)}"
+        )
     else:
         seeds = list(seed)
         if len(seeds) != num_envs:
@@ -56,13 +64,28 @@ def episode_seeds(seed: int | Sequence[int | None] | None, num_envs: int) -> lis
     return [check_seed(s) for s in seeds]  # type: ignore[misc]
 
 
+def _check_count(name: str, value: Any, minimum: int, maximum: int | None, note: str) -> int:
+    """``value`` as an int in [minimum, maximum], else an :class:`InvalidInputError` naming it."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or value < minimum
+        or (maximum is not None and value > maximum)
+    ):
+        bound = f"≥ {minimum}" if maximum is None else f"≥ {minimum} and ≤ {maximum}"
+        raise InvalidInputError(
+            f"invalid input `{name}` = {reprlib.repr(value)}: must be an integer {bound}{note}"
+        )
+    return int(value)
+
+
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
     if isinstance(mode, str):
         by_name = {m.name.lower(): m for m in AutoresetMode} | {m.value.lower(): m for m in AutoresetMode}
         key = mode.lower().replace("-", "_")
         mode = by_name.get(key, by_name.get(key.replace("_", ""), mode))  # type: ignore[arg-type]
     if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-        raise ValueError(
+        raise ConfigError(
             f"autoreset_mode must be AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP, got {mode!r}"
         )
     return mode  # type: ignore[return-value]
@@ -74,7 +97,9 @@ class SingleRodVectorEnv(VectorEnv):
     Arguments: those of :class:`~valveless.envs.SingleRodEnv` (also as an ``env_config`` dict),
     plus
 
-    - ``num_envs=1``;
+    - ``num_envs=1``: at most ``valveless._core.MAX_NUM_ENVS``, and at most
+      ``MAX_BATCH_PERIODS`` control periods in all episodes together (each environment holds its
+      episode's reference);
     - ``autoreset_mode=AutoresetMode.NEXT_STEP``: gymnasium's default — the step after an
       episode ends resets that environment, ignores its action and returns its first
       observation with reward 0 and both flags false. ``SAME_STEP`` resets within the ending
@@ -83,8 +108,8 @@ class SingleRodVectorEnv(VectorEnv):
       its last info (true state, energy, the safety event that ended it) in
       ``infos["final_info"]`` (an object array of dicts, mask ``infos["_final_info"]``);
     - ``num_threads=0``: threads that step the batch, the calling one included (0 = one per
-      core); batches below ``valveless._core.PARALLEL_MIN_BATCH`` environments step on the
-      calling thread.
+      core, at most ``MAX_NUM_THREADS``); batches below ``valveless._core.PARALLEL_MIN_BATCH``
+      environments step on the calling thread.
       Build the vector environment inside the process that steps it (not before an
       ``os.fork()``: a forked child has no worker threads, and ``step`` then raises
       ``RuntimeError`` rather than hang);
@@ -123,12 +148,18 @@ class SingleRodVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer ≥ 1, got {num_envs!r}")
-        if isinstance(num_threads, bool) or not isinstance(num_threads, (int, np.integer)) or num_threads < 0:
-            raise ValueError(f"num_threads must be an integer ≥ 0 (0 = one per core), got {num_threads!r}")
+        # Before the seed list is made: a mistyped count must not build a billion seeds.
+        num_envs = _check_count("num_envs", num_envs, 1, _core.MAX_NUM_ENVS, "")
+        num_threads = _check_count(
+            "num_threads", num_threads, 0, _core.MAX_NUM_THREADS, " (0 = one per core)"
+        )
+        include_info = check_bool("include_info", include_info)
+        if max_episode_steps is not None:
+            max_episode_steps = _check_count(
+                "max_episode_steps", max_episode_steps, 1, None, " or None"
+            )
         if render_mode is not None:
-            raise ValueError(
+            raise ConfigError(
                 "the vector environment does not render: render single environments "
                 "(gymnasium.make('valveless/SingleRod-v0', render_mode='rgb_array'))"
             )
@@ -160,7 +191,7 @@ class SingleRodVectorEnv(VectorEnv):
             num_threads=int(num_threads),
         )
         if max_episode_steps is not None and max_episode_steps < self._core.max_episode_steps:
-            raise ValueError(
+            raise ConfigError(
                 f"max_episode_steps={max_episode_steps} is below the scenario's episode length "
                 f"({self._core.max_episode_steps} periods): the Rust batch truncates at the "
                 "scenario's duration; shorten duration_s in the scenario or pass "
@@ -187,21 +218,17 @@ class SingleRodVectorEnv(VectorEnv):
         seed: int | Sequence[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        seeds = episode_seeds(seed, self.num_envs)
+        reject_options(options)
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             super().reset(seed=int(seed))
-        reject_options(options)
-        obs = self._core.reset(episode_seeds(seed, self.num_envs))
+        obs = self._core.reset(seeds)
         return obs, self._infos()
 
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        a = np.asarray(actions, dtype=np.float32)
-        if a.shape != self._action_shape:
-            raise InvalidInputError(
-                f"invalid input `actions`: shape {a.shape}, expected {self._action_shape} "
-                "(num_envs, action size)"
-            )
+        a = as_actions(actions, self._action_shape, "actions")
         if self.include_info:
             obs, rewards, terminated, truncated, final_obs, infos = self._core.step_with_info(a)
         else:
@@ -248,7 +275,7 @@ class SingleRodVectorEnv(VectorEnv):
 
     def episode(self, index: int) -> dict[str, Any]:
         """The current episode of environment ``index`` as drawn (see ``SingleRodEnv.episode``)."""
-        return self._core.episode(index)
+        return self._core.episode(_check_count("index", index, 0, self.num_envs - 1, ""))
 
     @property
     def options(self) -> dict[str, Any]:

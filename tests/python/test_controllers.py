@@ -100,3 +100,37 @@ def test_bad_input_names_the_problem():
     with pytest.raises(valveless.InvalidInputError, match="finite"):
         env.reset(seed=0)
         env.step(valveless.Command(float("nan")))
+
+
+@pytest.mark.parametrize(
+    "spec, config, match",
+    [
+        ("pid", {}, r"unknown controller `pid`"),
+        ("adaptive+vl+vl", {}, r"adaptive\+vl\+vl.*`vl` appears twice"),
+        ("p", {"gain": 1.0}, r"controller `p`.*unknown field `gain`"),
+        ("p", {"gain_per_m": -3.0}, r"controller `p`.*gain_per_m = -3: must be finite and > 0"),
+        ("pd", {"derivative_time_constant_s": -0.04}, r"controller `pd`.*derivative_time_constant_s = -0.04"),
+        ("vl", {"oscillation_gain": 2.0}, r"controller `vl`.*oscillation_gain = 2: must be in \[0, 1\]"),
+        # NaN cannot travel through JSON: the Python side names it.
+        ("p", {"gain_per_m": float("nan")}, r"controller `p`.*gain_per_m = nan: must be finite"),
+        ("adaptive+vl", {"vl": {"mean_time_constant_s": float("inf")}}, r"vl\.mean_time_constant_s = inf"),
+        ("policy:/no/such/export", {}, r"policy export `/no/such/export/manifest.json`: cannot read"),
+    ],
+)
+def test_a_controller_that_cannot_be_built_is_a_controller_error_naming_it(spec, config, match):
+    env = gymnasium.make("valveless/SingleRod-v0")
+    with pytest.raises(valveless.ControllerError, match=match) as e:
+        controllers.make(spec, env, **config)
+    assert isinstance(e.value, ValueError), "caught by `except ValueError` as before"
+    # The environment is untouched and a valid controller still drives it.
+    c = controllers.make("p", env)
+    env.reset(seed=0)
+    env.step(c.act())
+
+
+def test_the_core_refuses_a_controller_config_that_is_not_a_json_object():
+    task = _core.Task()
+    with pytest.raises(valveless.ControllerError, match=r"controller `p`.*JSON object"):
+        _core.Controller("p", task, "[1]")
+    with pytest.raises(valveless.ControllerError, match=r"controller `p`.*not JSON"):
+        _core.Controller("p", task, "{gain")

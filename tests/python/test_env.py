@@ -318,7 +318,7 @@ def test_bad_actions_raise_a_value_error_naming_the_action(action, match):
         ({"scenario": "no/such/file.toml"}, FileNotFoundError, "no/such/file.toml"),
         ({"scenario": {"name": "x"}}, valveless.ConfigError, "missing field `description`"),
         ({"scenario": "randomized", "preset": "ch3"}, valveless.ConfigError, "randomize.moving_mass_kg"),
-        ({"reward_weights": {"trackin": 1.0}}, valveless.ConfigError, "unknown field `trackin`"),
+        ({"reward_weights": {"trackin": 1.0}}, valveless.ConfigError, "reward_weights.*'trackin'.*tracking"),
         ({"reward_weights": {"tracking": -1.0}}, valveless.ConfigError, "reward.tracking"),
         ({"reward_weights": {"tracking": float("nan")}}, ValueError, "reward_weights\\['tracking'\\]"),
         ({"pump_action": "voltage"}, ValueError, "pump_action"),
@@ -326,6 +326,11 @@ def test_bad_actions_raise_a_value_error_naming_the_action(action, match):
         ({"preview_steps": 2, "preview_stride": 0}, ValueError, "preview_stride"),
         ({"control_rate_hz": 0.0}, ValueError, "control_rate_hz"),
         ({"control_rate_hz": 1e9}, ValueError, "control_rate_hz.*≤ 10000 Hz"),
+        # A vanishing rate would integrate one step for as long as its period (1e300 s).
+        ({"control_rate_hz": 1e-300}, valveless.ConfigError, "control_rate_hz.*≥ 1 Hz"),
+        ({"control_rate_hz": 10**400}, valveless.ConfigError, "control_rate_hz.*inf"),
+        ({"preview_steps": 2.5}, valveless.ConfigError, "preview_steps"),
+        ({"valve_actions": "yes"}, valveless.ConfigError, "valve_actions.*'yes'"),
         ({"preview_steps": 10**9}, ValueError, "preview_steps.*≤ 1000"),
         ({"preview_stride": 10**12}, ValueError, "preview_stride"),
         ({"render_mode": "human"}, ValueError, "render_mode"),
@@ -338,9 +343,61 @@ def test_bad_arguments_raise_the_documented_exception_naming_the_problem(kwargs,
 
 
 def test_config_errors_are_value_errors_and_unknown_names_are_config_errors():
+    # Each class derives from the built-in class the same error raised before it had its own.
     assert issubclass(valveless.ConfigError, ValueError)
     assert issubclass(valveless.UnknownNameError, valveless.ConfigError)
+    assert issubclass(valveless.InvalidInputError, ValueError)
     assert issubclass(valveless.ResetNeeded, RuntimeError)
+    assert issubclass(valveless.ControllerError, ValueError)
+    assert issubclass(valveless.ControllerFailure, RuntimeError)
+    assert not issubclass(valveless.ControllerError, valveless.ConfigError)
+
+
+@pytest.mark.parametrize(
+    "action, match",
+    [
+        ("abc", r"action.*'abc'.*not an array of real numbers"),
+        ([None], r"action.*not an array of real numbers"),
+        ([[0.1], [0.2, 0.3]], r"action.*not an array of real numbers"),
+        (np.array([1 + 2j]), r"action.*complex"),
+        ({"pump": 0.1}, r"action.*not an array of real numbers"),
+    ],
+)
+def test_actions_that_are_not_numbers_are_invalid_input_naming_the_action(action, match):
+    env = SingleRodEnv()
+    env.reset(seed=0)
+    with pytest.raises(valveless.InvalidInputError, match=match):
+        env.step(action)
+    env.step(np.zeros(1, np.float32))
+
+
+def test_a_large_finite_float64_action_clips_like_its_float32_neighbour():
+    # 1e300 would overflow to inf in float32; the documented clipping applies first.
+    runs = []
+    for a in (np.array([1e300]), np.array([1.0], np.float32)):
+        env = SingleRodEnv()
+        env.reset(seed=3)
+        runs.append(env.step(a)[:4])
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1:] == runs[1][1:]
+
+
+def test_a_bad_reset_seed_is_an_invalid_input_before_gymnasium_sees_it():
+    env = SingleRodEnv()
+    for seed in ("1", 1.5, -1):
+        with pytest.raises(valveless.InvalidInputError, match=r"seed.*non-negative integer"):
+            env.reset(seed=seed)
+    env.reset(seed=np.int64(4))
+    assert env.unwrapped.episode["seed"] == 4
+
+
+def test_an_episode_without_a_control_period_is_refused_naming_the_duration():
+    import tomllib
+
+    scenario = tomllib.loads(valveless.scenario_text("randomized"))
+    scenario["duration_s"] = 0.001  # 0.05 periods at 50 Hz
+    with pytest.raises(valveless.ConfigError, match=r"duration_s.*no control period"):
+        SingleRodEnv(scenario=scenario)
 
 
 def test_a_bad_field_in_a_scenario_file_is_named_with_the_file(tmp_path):

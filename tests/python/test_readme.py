@@ -1,10 +1,14 @@
 """Every ```python block of README.md and of the guides in docs/ runs (the examples are executed
-by the tests, as pydantic-core does), each in a fresh namespace and in a scratch directory; and
-every path the README links to exists."""
+by the tests, as pydantic-core does), each in a fresh namespace and in a scratch directory; every
+command of the README's ```sh blocks runs; and every path the README links to exists."""
 
 from __future__ import annotations
 
+import os
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +23,18 @@ README = ROOT / "README.md"
 #: Documents whose examples run.
 DOCUMENTS = [README, ROOT / "docs/python.md", ROOT / "docs/policies.md"]
 BLOCK = re.compile(r"^```python\n(.*?)^```$", re.DOTALL | re.MULTILINE)
+SHELL_BLOCK = re.compile(r"^```sh\n(.*?)^```$", re.DOTALL | re.MULTILINE)
+#: The set-up-and-run-everything commands: they are what CI runs, so the test only checks that
+#: they are there (`.ci/run` runs the test command itself).
+TOP_LEVEL = {"./scripts/main", "./scripts/test"}
+#: How the commands run here: the release binary for `cargo run` (built by the test command),
+#: this interpreter for the project's, and a training budget of one PPO rollout (16 × 512 steps)
+#: instead of the documented 4 M steps, which take 20 minutes.
+SUBSTITUTIONS = [
+    ("cargo run --release --bin valveless --", str(ROOT / "target" / "release" / "valveless")),
+    (".venv/bin/python", sys.executable),
+    ("--timesteps 4000000", "--timesteps 8192"),
+]
 
 
 def python_blocks(path: Path = README) -> list[tuple[int, str]]:
@@ -32,8 +48,8 @@ def all_blocks() -> list[tuple[str, int, str]]:
 
 
 def test_the_readme_has_its_python_examples():
-    # The gymnasium loop, the vector environment and the SB3 training example.
-    assert len(python_blocks()) >= 3
+    # The gymnasium loop with a controller and the SB3 training example.
+    assert len(python_blocks()) >= 2
 
 
 @pytest.mark.parametrize(
@@ -53,3 +69,35 @@ def test_every_linked_path_exists():
     links = re.findall(r"\]\(([^)#]+)\)", text) + re.findall(r"`((?:env|controllers|benchmarks|python|policies|docs|scripts|tests)/[^`*{ ]+)`", text)
     missing = [link for link in links if not link.startswith("http") and not (ROOT / link).exists()]
     assert not missing, missing
+
+
+def readme_commands() -> list[str]:
+    """The README's shell commands, one per line, comments stripped."""
+    text = README.read_text(encoding="utf-8")
+    lines = [line.split("  #")[0].strip() for m in SHELL_BLOCK.finditer(text) for line in m.group(1).splitlines()]
+    return [line for line in lines if line and not line.startswith("#")]
+
+
+def test_the_readme_shows_the_two_commands_and_ci_runs_the_test_command():
+    commands = readme_commands()
+    assert TOP_LEVEL <= set(commands), commands
+    for command in TOP_LEVEL:
+        assert os.access(ROOT / command, os.X_OK), command
+    ci = [line for line in (ROOT / ".ci/run").read_text().splitlines() if line.strip() and not line.startswith("#")]
+    assert any(line.split() == ["exec", "./scripts/test"] or line.strip() == "./scripts/test" for line in ci), ci
+
+
+def test_every_readme_command_runs(tmp_path):
+    (tmp_path / "policies").symlink_to(ROOT / "policies")
+    ran = []
+    for command in readme_commands():
+        if command in TOP_LEVEL:
+            continue
+        for documented, here in SUBSTITUTIONS:
+            command = command.replace(documented, here)
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        done = subprocess.run(shlex.split(command), cwd=tmp_path, capture_output=True, text=True, env=env)
+        assert done.returncode == 0, f"{command}\n{done.stdout[-2000:]}\n{done.stderr[-4000:]}"
+        ran.append(command)
+    # The CLI quick start, training and ranking a policy.
+    assert len(ran) >= 6, ran

@@ -205,6 +205,12 @@ def test_bad_actions_and_seeds_raise_value_errors_naming_the_input():
     [
         ({"num_envs": 0}, ValueError, "num_envs"),
         ({"num_threads": -1}, ValueError, "num_threads"),
+        # Refused before a billion seeds or threads are made.
+        ({"num_envs": 10**9}, valveless.InvalidInputError, "num_envs.*≤ 65536"),
+        ({"num_threads": 10**6}, valveless.InvalidInputError, "num_threads.*≤ 1024"),
+        ({"num_envs": 2.0}, valveless.InvalidInputError, "num_envs"),
+        ({"include_info": "no"}, valveless.ConfigError, "include_info"),
+        ({"max_episode_steps": "long"}, valveless.InvalidInputError, "max_episode_steps"),
         ({"autoreset_mode": AutoresetMode.DISABLED}, ValueError, "autoreset_mode"),
         ({"preset": "nope"}, valveless.UnknownNameError, "nope"),
         ({"max_episode_steps": 100}, ValueError, "max_episode_steps=100.*2000"),
@@ -239,6 +245,24 @@ def test_core_vector_buffers_are_checked_and_step_into_writes_in_place():
         VecTask(seeds=[1], autoreset="sometimes")
     with pytest.raises(valveless.InvalidInputError, match="num_envs"):
         VecTask(seeds=[])
+    with pytest.raises(valveless.InvalidInputError, match=r"num_envs.*≤ 65536"):
+        VecTask(seeds=[0] * (valveless._core.MAX_NUM_ENVS + 1))
+    with pytest.raises(valveless.InvalidInputError, match=r"num_threads.*≤ 1024"):
+        VecTask(seeds=[0], num_threads=valveless._core.MAX_NUM_THREADS + 1)
+    with pytest.raises(valveless.InvalidInputError, match="index"):
+        v.final_info(2)
+    with pytest.raises(valveless.InvalidInputError, match="index"):
+        v.episode(2)
+
+
+def test_a_batch_whose_episodes_would_not_fit_in_memory_is_refused_before_it_is_built():
+    # 1000 episodes of 40 s at 10 kHz: 4e8 reference samples, about 10 GB.
+    with pytest.raises(valveless.InvalidInputError, match=r"num_envs.*1000 environments × 400000 periods"):
+        SingleRodVectorEnv(1000, control_rate_hz=10_000.0)
+    envs = SingleRodVectorEnv(2, control_rate_hz=10_000.0)
+    assert envs.max_episode_steps == 400_000
+    with pytest.raises(valveless.InvalidInputError, match="index"):
+        envs.episode(-1)
 
 
 def same_info(a, b):

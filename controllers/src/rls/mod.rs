@@ -105,7 +105,8 @@
 //! upper one), until neither happens: the KKT point, the unique minimizer. The square-root form
 //! forms P = S·Sᵀ for it (only when θ̂ left the box). If a P_CC is numerically singular (a Cholesky
 //! pivot below 10⁻¹² of its largest diagonal entry) or C has not settled after 4N steps, the
-//! clamp stands in. No allocation; at most 4N + 1 Cholesky factorizations of at most N × N.
+//! clamp stands in. No allocation; at most 4N + 1 Cholesky factorizations of N × N (P_CC with the
+//! identity on F).
 //!
 //! # Bad input and numerical breakdown
 //!
@@ -160,6 +161,7 @@ mod standard;
 #[cfg(test)]
 mod tests;
 
+use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
 pub use square_root::SquareRootRls;
@@ -827,73 +829,36 @@ fn weighted_projection<const N: usize>(
 
 /// The minimizer θ of (θ − θ̂)ᵀP⁻¹(θ − θ̂) with the components of C (`fixed`) at their values,
 /// and the multipliers z (zero off C); `None` if P_CC is numerically singular or θ not finite.
+///
+/// P_CC·z = θ_C − θ̂_C is solved as one N × N system that has P_CC on C and the identity on F,
+/// so that z is zero on F without gathering C into a smaller matrix.
 fn fixed_minimizer<const N: usize>(
     estimate: &[f64; N],
     p: &[[f64; N]; N],
     fixed: &[Option<f64>; N],
 ) -> Option<([f64; N], [f64; N])> {
-    let sym = |i: usize, j: usize| 0.5 * (p[i][j] + p[j][i]);
-    // The indices of C, their count m, and the Cholesky factor L of P_CC (m × m, top left).
-    let mut c = [0usize; N];
-    let mut m = 0;
-    for i in 0..N {
-        if fixed[i].is_some() {
-            c[m] = i;
-            m += 1;
-        }
+    let p = matrix(p);
+    let sym = (p + p.transpose()) * 0.5;
+    let on_c = |i: usize| fixed[i].is_some();
+    let system: Matrix<N> = Matrix::from_fn(|i, j| match (on_c(i) && on_c(j), i == j) {
+        (true, _) => sym[(i, j)],
+        (false, true) => 1.0,
+        (false, false) => 0.0,
+    });
+    let cholesky = system.cholesky()?;
+    let largest = (0..N).filter(|&i| on_c(i)).fold(0.0f64, |x, i| x.max(sym[(i, i)]));
+    let l = cholesky.l_dirty();
+    if (0..N).any(|i| on_c(i) && !(l[(i, i)] * l[(i, i)] > 1e-12 * largest && l[(i, i)].is_finite())) {
+        return None;
     }
-    let largest = (0..m).fold(0.0f64, |x, a| x.max(sym(c[a], c[a])));
-    let mut l = [[0.0; N]; N];
-    for j in 0..m {
-        let mut d = sym(c[j], c[j]);
-        for k in 0..j {
-            d -= l[j][k] * l[j][k];
-        }
-        if !(d > 1e-12 * largest && d.is_finite()) {
-            return None;
-        }
-        let ljj = d.sqrt();
-        l[j][j] = ljj;
-        for i in j + 1..m {
-            let mut s = sym(c[i], c[j]);
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            l[i][j] = s / ljj;
-        }
-    }
-    // L·Lᵀ·w = θ_C − θ̂_C.
-    let mut w = [0.0; N];
-    for a in 0..m {
-        let mut s = fixed[c[a]].unwrap_or(0.0) - estimate[c[a]];
-        for k in 0..a {
-            s -= l[a][k] * w[k];
-        }
-        w[a] = s / l[a][a];
-    }
-    for a in (0..m).rev() {
-        let mut s = w[a];
-        for k in a + 1..m {
-            s -= l[k][a] * w[k];
-        }
-        w[a] = s / l[a][a];
-    }
-    let mut z = [0.0; N];
-    for a in 0..m {
-        z[c[a]] = w[a];
-    }
-    let mut theta = *estimate;
-    for i in 0..N {
-        match fixed[i] {
-            Some(bound) => theta[i] = bound,
-            None => {
-                for a in 0..m {
-                    theta[i] += sym(i, c[a]) * w[a];
-                }
-            }
-        }
-    }
-    theta.iter().all(|x| x.is_finite()).then_some((theta, z))
+    let z = cholesky.solve(&Vector::from_fn(|i, _| {
+        fixed[i].map_or(0.0, |bound| bound - estimate[i])
+    }));
+    // θ_F = θ̂_F + P_FC·z, accumulated onto θ̂.
+    let mut free = Vector::from(*estimate);
+    free.gemv(1.0, &sym, &z, 1.0);
+    let theta: [f64; N] = std::array::from_fn(|i| fixed[i].unwrap_or(free[i]));
+    theta.iter().all(|x| x.is_finite()).then_some((theta, z.into()))
 }
 
 fn array_of<const N: usize>(values: &[f64], field: &str) -> Result<[f64; N], RlsError> {
@@ -919,12 +884,10 @@ fn check_finite_matrix<const N: usize>(m: &[[f64; N]; N], name: &'static str) ->
     check_finite(m.as_flattened(), name)
 }
 
-fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
-    let mut s = 0.0;
-    for i in 0..N {
-        s += a[i] * b[i];
-    }
-    s
+/// Σ aᵢbᵢ in index order, as nalgebra's matrix products sum; its `dot` pairs the terms of a
+/// 4-vector instead, which would move the N = 4 estimates by round-off.
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |s, (x, y)| s + x * y)
 }
 
 /// The lower Cholesky factor L (L·Lᵀ = (P + Pᵀ)/2, positive diagonal) of the symmetric part of P.
@@ -975,9 +938,20 @@ fn check_initial_covariance<const N: usize>(p: &[[f64; N]; N]) -> Result<[[f64; 
 }
 
 fn scaled_identity<const N: usize>(value: f64) -> [[f64; N]; N] {
-    let mut m = [[0.0; N]; N];
-    for (i, row) in m.iter_mut().enumerate() {
-        row[i] = value;
-    }
-    m
+    rows(&Matrix::from_diagonal_element(value))
+}
+
+/// N-vectors and N × N matrices on the stack.
+type Vector<const N: usize> = SVector<f64, N>;
+type Matrix<const N: usize> = SMatrix<f64, N, N>;
+
+/// The matrix of the public row-major layout, `m[i][j]` in row i and column j (nalgebra reads a
+/// `[[f64; N]; N]` as columns, hence the transpose).
+fn matrix<const N: usize>(m: &[[f64; N]; N]) -> Matrix<N> {
+    Matrix::from(*m).transpose()
+}
+
+/// The public row-major layout of a matrix.
+fn rows<const N: usize>(m: &Matrix<N>) -> [[f64; N]; N] {
+    m.transpose().into()
 }

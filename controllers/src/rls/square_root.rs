@@ -11,8 +11,8 @@
 //! body = S(n), lower triangular with positive diagonal. Then k = col/top (Eq. 6.20).
 
 use super::{
-    Common, CovarianceBound, Estimator, RlsConfig, RlsError, Rotation, Update, check_finite, check_finite_matrix,
-    check_initial_covariance, dot, scaled_identity,
+    Common, CovarianceBound, Estimator, Matrix, RlsConfig, RlsError, Rotation, Update, Vector, check_finite,
+    check_finite_matrix, check_initial_covariance, dot, matrix, rows, scaled_identity,
 };
 
 /// Square-root RLS with forgetting (Eqs. 6.19–6.21), the dead zones (Lemmas 6.2, 6.4),
@@ -55,15 +55,10 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
     fn update(&mut self, regressor: &[f64; N], measurement: f64) -> Result<Update, RlsError> {
         let c = &self.common;
         let e = c.prediction_error(regressor, measurement)?;
-        let s = &self.factor;
-        // a = Sᵀφ, so φᵀPφ = ‖a‖².
-        let mut a = [0.0; N];
-        for (j, aj) in a.iter_mut().enumerate() {
-            for i in j..N {
-                *aj += s[i][j] * regressor[i];
-            }
-        }
-        let q = dot(&a, &a);
+        // a = Sᵀφ, so φᵀPφ = ‖a‖² (nalgebra reads the rows of S as the columns of Sᵀ).
+        let st = Matrix::from(self.factor);
+        let a = st * Vector::from(*regressor);
+        let q = dot(a.as_slice(), a.as_slice());
         let weight = c.weight(regressor, e, q)?;
         let mut update = Update {
             prediction_error: e,
@@ -82,21 +77,17 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
         let sqrt_w = weight.w.sqrt();
         let inv_sqrt_lambda = 1.0 / c.forgetting.sqrt();
         let mut top = 1.0;
-        let mut row = a.map(|x| inv_sqrt_lambda * sqrt_w * x);
-        let mut col = [0.0; N];
-        let mut body = s.map(|r| r.map(|x| inv_sqrt_lambda * x));
+        let mut row = a * (inv_sqrt_lambda * sqrt_w);
+        let mut col = Vector::zeros();
+        let mut body = st.transpose() * inv_sqrt_lambda;
         match self.rotation {
             Rotation::Givens => givens(&mut top, &mut row, &mut col, &mut body),
             Rotation::Householder => householder(&mut top, &mut row, &mut col, &mut body),
         }
 
         // Eq. 6.20 with y' − φ'ᵀθ = √w·e.
-        let mut parameters = c.parameters;
-        let innovation = sqrt_w * e / top;
-        for (p, k) in parameters.iter_mut().zip(col) {
-            *p += k * innovation;
-        }
-        let mut factor = body;
+        let mut parameters: [f64; N] = (Vector::from(c.parameters) + col * (sqrt_w * e / top)).into();
+        let mut factor = rows(&body);
         let trace = frobenius_sq(&factor);
         check_finite(&[trace], "covariance trace tr P")?;
         if let Some(max_trace) = c.bound.max_trace() {
@@ -158,17 +149,10 @@ impl<const N: usize> Estimator<N> for SquareRootRls<N> {
     }
 }
 
-/// P = S·Sᵀ for a lower-triangular S.
+/// P = S·Sᵀ.
 fn product<const N: usize>(s: &[[f64; N]; N]) -> [[f64; N]; N] {
-    let mut p = [[0.0; N]; N];
-    for i in 0..N {
-        for j in 0..N {
-            for k in 0..=i.min(j) {
-                p[i][j] += s[i][k] * s[j][k];
-            }
-        }
-    }
-    p
+    let s = matrix(s);
+    rows(&(s * s.transpose()))
 }
 
 /// ‖S‖_F² = tr(S·Sᵀ).
@@ -180,7 +164,7 @@ fn frobenius_sq<const N: usize>(s: &[[f64; N]; N]) -> f64 {
 /// pre-array. Going from the last column keeps `body` lower triangular: before column j + 1 of the
 /// array is processed, `col` is non-zero only in rows ≥ j + 1 of `body`, so the rotation fills
 /// nothing above the diagonal, and the new diagonal entry is c·body[j][j] with c = top/r ∈ (0, 1].
-fn givens<const N: usize>(top: &mut f64, row: &mut [f64; N], col: &mut [f64; N], body: &mut [[f64; N]; N]) {
+fn givens<const N: usize>(top: &mut f64, row: &mut Vector<N>, col: &mut Vector<N>, body: &mut Matrix<N>) {
     for j in (0..N).rev() {
         let z = row[j];
         if z == 0.0 {
@@ -195,9 +179,9 @@ fn givens<const N: usize>(top: &mut f64, row: &mut [f64; N], col: &mut [f64; N],
         *top *= root;
         row[j] = 0.0;
         for i in j..N {
-            let (u, v) = (col[i], body[i][j]);
+            let (u, v) = (col[i], body[(i, j)]);
             col[i] = c * u + s * v;
-            body[i][j] = c * v - s * u;
+            body[(i, j)] = c * v - s * u;
         }
     }
 }
@@ -206,54 +190,45 @@ fn givens<const N: usize>(top: &mut f64, row: &mut [f64; N], col: &mut [f64; N],
 /// right (Eq. 6.21): the first maps the top row onto its first entry, the next ones restore the
 /// triangle of `body` row by row (an LQ factorization); then columns with a negative diagonal are
 /// negated, which is orthogonal too, to give the unique post-array of Fact 1.
-fn householder<const N: usize>(top: &mut f64, row: &mut [f64; N], col: &mut [f64; N], body: &mut [[f64; N]; N]) {
+fn householder<const N: usize>(top: &mut f64, row: &mut Vector<N>, col: &mut Vector<N>, body: &mut Matrix<N>) {
     // Reflection of the top row [top, row] (top = 1 > 0, so g = x + ‖x‖·e₁ has no cancellation).
-    let row_sq = dot(row, row);
+    let row_sq = dot(row.as_slice(), row.as_slice());
     let norm = (*top * *top + row_sq).sqrt();
     let g0 = *top + norm;
     let gg = g0 * g0 + row_sq;
-    for i in 0..N {
-        let f = 2.0 * (col[i] * g0 + dot(&body[i], row)) / gg;
-        col[i] -= f * g0;
-        for (b, g) in body[i].iter_mut().zip(row.iter()) {
-            *b -= f * g;
-        }
-    }
+    let f = (*col * g0 + *body * *row).map(|x| 2.0 * x / gg);
+    *col -= f * g0;
+    *body -= f * row.transpose();
     *top = -norm;
-    *row = [0.0; N];
+    row.fill(0.0);
 
     // Reflections of the rows of body, on its columns i..N.
     for i in 0..N.saturating_sub(1) {
-        let x_sq: f64 = body[i][i..].iter().map(|x| x * x).sum();
+        let mut g = body.row(i).transpose();
+        g.rows_mut(0, i).fill(0.0);
+        let x_sq = dot(g.as_slice(), g.as_slice());
         if x_sq == 0.0 {
             continue;
         }
         let norm = x_sq.sqrt();
-        let x0 = body[i][i];
-        let alpha = if x0 >= 0.0 { -norm } else { norm };
-        let mut g = [0.0; N];
-        g[i..].copy_from_slice(&body[i][i..]);
-        g[i] = x0 - alpha;
-        let gg: f64 = g[i..].iter().map(|x| x * x).sum();
-        for r in i + 1..N {
-            let f = 2.0 * dot(&body[r], &g) / gg;
-            for c in i..N {
-                body[r][c] -= f * g[c];
-            }
-        }
-        body[i][i] = alpha;
-        body[i][i + 1..].iter_mut().for_each(|x| *x = 0.0);
+        let alpha = if g[i] >= 0.0 { -norm } else { norm };
+        g[i] -= alpha;
+        let gg = dot(g.as_slice(), g.as_slice());
+        // The rows below i; row i itself becomes alpha on the diagonal and zeros right of it.
+        let mut f = (*body * g).map(|x| 2.0 * x / gg);
+        f.rows_mut(0, i + 1).fill(0.0);
+        *body -= f * g.transpose();
+        body[(i, i)] = alpha;
+        body.view_mut((i, i + 1), (1, N - i - 1)).fill(0.0);
     }
 
     if *top < 0.0 {
         *top = -*top;
-        col.iter_mut().for_each(|x| *x = -*x);
+        col.neg_mut();
     }
     for c in 0..N {
-        if body[c][c] < 0.0 {
-            for r in body.iter_mut().skip(c) {
-                r[c] = -r[c];
-            }
+        if body[(c, c)] < 0.0 {
+            body.view_mut((c, c), (N - c, 1)).neg_mut();
         }
     }
 }

@@ -1,8 +1,8 @@
 //! The standard exponentially weighted RLS of §6.4, propagating P itself.
 
 use super::{
-    Common, CovarianceBound, Estimator, RlsConfig, RlsError, Update, check_finite, check_finite_matrix,
-    check_initial_covariance, cholesky, scaled_identity,
+    Common, CovarianceBound, Estimator, RlsConfig, RlsError, Update, Vector, check_finite, check_finite_matrix,
+    check_initial_covariance, cholesky, dot, matrix, rows, scaled_identity,
 };
 
 /// Standard RLS with forgetting (§6.4), the dead zones, projection and a covariance bound.
@@ -34,14 +34,8 @@ impl<const N: usize> StandardRls<N> {
 
     /// The largest `|P[i][j] − P[j][i]|`: the asymmetry round-off has accumulated.
     pub fn asymmetry(&self) -> f64 {
-        let p = &self.covariance;
-        let mut worst: f64 = 0.0;
-        for i in 0..N {
-            for j in i + 1..N {
-                worst = worst.max((p[i][j] - p[j][i]).abs());
-            }
-        }
-        worst
+        let p = matrix(&self.covariance);
+        (p - p.transpose()).abs().max()
     }
 }
 
@@ -49,17 +43,10 @@ impl<const N: usize> Estimator<N> for StandardRls<N> {
     fn update(&mut self, regressor: &[f64; N], measurement: f64) -> Result<Update, RlsError> {
         let c = &self.common;
         let e = c.prediction_error(regressor, measurement)?;
-        let p = &self.covariance;
-        // h = Pφ and r = φᵀP, separately, as in the printed equations.
-        let mut h = [0.0; N];
-        let mut r = [0.0; N];
-        for i in 0..N {
-            for j in 0..N {
-                h[i] += p[i][j] * regressor[j];
-                r[j] += regressor[i] * p[i][j];
-            }
-        }
-        let q = super::dot(regressor, &h);
+        let (p, phi) = (matrix(&self.covariance), Vector::from(*regressor));
+        // h = Pφ and r = φᵀP (as the column Pᵀφ), separately, as in the printed equations.
+        let (h, r) = (p * phi, p.transpose() * phi);
+        let q = dot(regressor, h.as_slice());
         let weight = c.weight(regressor, e, q)?;
         let mut update = Update {
             prediction_error: e,
@@ -75,18 +62,10 @@ impl<const N: usize> Estimator<N> for StandardRls<N> {
         }
 
         let inv_lambda = 1.0 / c.forgetting;
-        let scale = inv_lambda * weight.w / (1.0 + inv_lambda * weight.w * q);
-        let mut parameters = c.parameters;
-        let mut covariance = [[0.0; N]; N];
-        let mut trace = 0.0;
-        for i in 0..N {
-            let k = scale * h[i];
-            parameters[i] += k * e;
-            for j in 0..N {
-                covariance[i][j] = inv_lambda * p[i][j] - inv_lambda * k * r[j];
-            }
-            trace += covariance[i][i];
-        }
+        let k = h * (inv_lambda * weight.w / (1.0 + inv_lambda * weight.w * q));
+        let mut parameters: [f64; N] = (Vector::from(c.parameters) + k * e).into();
+        let mut covariance = rows(&(p * inv_lambda - (k * inv_lambda) * r.transpose()));
+        let trace: f64 = (0..N).map(|i| covariance[i][i]).sum();
 
         if let Some(max_trace) = c.bound.max_trace() {
             if trace > max_trace {

@@ -320,7 +320,7 @@ pub static SCHEMA: &[FieldInfo] = &[
             min: Bound::Inclusive(0.0),
             max: Bound::Inclusive(crate::sensors::MAX_DELAY_PERIODS as f64),
         },
-        why: "a delay is a whole number of periods, at most the sensors' buffer",
+        why: "a delay is a whole number of periods, at most the files' limit (sensors::MAX_DELAY_PERIODS)",
         access: Access::Whole(|p| &mut p.sensors.delay_periods),
     },
 ];

@@ -51,6 +51,28 @@ pub struct Command {
     pub valve_b: f64,
 }
 
+impl Command {
+    /// The rule for every command that enters a simulation ([`crate::env::Env::step`] applies
+    /// it): each entry finite; an error names the entry and its value. Finite values out of
+    /// range are not errors: the current saturates and the openings are clamped.
+    pub fn check_finite(&self) -> crate::error::Result<()> {
+        for (field, value) in [
+            ("pump_current_ma", self.pump_current_ma),
+            ("valve_a", self.valve_a),
+            ("valve_b", self.valve_b),
+        ] {
+            if !value.is_finite() {
+                return Err(crate::error::EnvError::InvalidInput {
+                    field,
+                    value,
+                    reason: "commands must be finite",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The true state of the plant (SI, gauge pressures).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PlantState {
@@ -316,6 +338,11 @@ impl Plant {
         self.external_force_n = force_n;
     }
 
+    /// The external force F_ext [N].
+    pub fn external_force_n(&self) -> f64 {
+        self.external_force_n
+    }
+
     /// The energy account since the last reset.
     pub fn energy(&self) -> &EnergyAccount {
         &self.energy
@@ -337,17 +364,14 @@ impl Plant {
         self.circuit.flows(s, self.full_pump_flow_m3_per_s)
     }
 
-    /// Advances the plant by one control period `dt_s` with `command` held (ZOH). Non-finite
-    /// command entries are treated as zero; the current saturates at ±i_max and the valve
-    /// commands are clamped to [0, 1].
+    /// Advances the plant by one control period `dt_s` with `command` held (ZOH). The command
+    /// must be finite ([`Command::check_finite`], which [`crate::env::Env::step`] applies); the
+    /// current saturates at ±i_max and the valve commands are clamped to [0, 1].
     pub fn advance(&mut self, command: &Command, dt_s: f64) -> PeriodSummary {
-        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
+        debug_assert!(command.check_finite().is_ok(), "{command:?}");
         let target = Targets {
-            displacement: self.params.pump_dead_zone(finite(command.pump_current_ma)),
-            valve: [
-                finite(command.valve_a).clamp(0.0, 1.0),
-                finite(command.valve_b).clamp(0.0, 1.0),
-            ],
+            displacement: self.params.pump_dead_zone(command.pump_current_ma),
+            valve: [command.valve_a.clamp(0.0, 1.0), command.valve_b.clamp(0.0, 1.0)],
         };
         let (max_substep_s, rk4) = match self.integrator {
             Integrator::SemiImplicit { max_substep_s } => (max_substep_s, false),
