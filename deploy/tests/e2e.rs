@@ -72,27 +72,26 @@ fn terminate(child: &Child) {
     assert!(status.success());
 }
 
-/// The plant on `step` (seed 1) for `duration_s`, with `faults`.
-fn plant(bus: &str, duration_s: f64, faults: &str) -> Child {
+/// The plant on `step` (seed 1) for `duration_s`, with `faults` and `extra` arguments.
+fn plant(bus: &str, duration_s: f64, faults: &str, extra: &[&str]) -> Child {
     let duration = duration_s.to_string();
-    spawn(
-        PLANT,
-        &[
-            "--scenario",
-            "step",
-            "--seed",
-            "1",
-            "--bus",
-            bus,
-            "--duration",
-            &duration,
-            "--faults",
-            faults,
-            "--wait-s",
-            "20",
-            "--json",
-        ],
-    )
+    let mut args = vec![
+        "--scenario",
+        "step",
+        "--seed",
+        "1",
+        "--bus",
+        bus,
+        "--duration",
+        &duration,
+        "--faults",
+        faults,
+        "--wait-s",
+        "20",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    spawn(PLANT, &args)
 }
 
 /// `pd` on the `step` reference for `duration_s`, with `extra` arguments.
@@ -182,7 +181,7 @@ fn the_top_of_a_leaderboard_tracks_the_step_within_10_percent_of_the_benchmark()
 
     let (plant_bus, controller_bus) = buses();
     // The whole 15 s episode; the controller outlives it and goes safe when the plant stops.
-    let p = plant(&plant_bus, 15.0, "");
+    let p = plant(&plant_bus, 15.0, "", &[]);
     let c = spawn(
         CONTROLLER,
         &[
@@ -220,7 +219,7 @@ fn the_top_of_a_leaderboard_tracks_the_step_within_10_percent_of_the_benchmark()
 #[test]
 fn dropped_frames_are_counted_and_each_trip_is_a_sensor_timeout_that_recovers() {
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 7.0, "drop=0.05");
+    let p = plant(&plant_bus, 7.0, "drop=0.05", &[]);
     let c = controller(&controller_bus, 6.0, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     let dropped = p["injected"]["dropped"].as_u64().unwrap();
@@ -253,7 +252,7 @@ fn with_a_counter_tolerance_of_two_a_single_lost_frame_is_counted_lost_not_rejec
     let config = dir.join("deploy.toml");
     std::fs::write(&config, "[safety]\nmax_counter_delta = 2\n").unwrap();
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 5.0, "drop=0.05");
+    let p = plant(&plant_bus, 5.0, "drop=0.05", &[]);
     // The controller outlives the plant, so it sees every frame the plant sent.
     let c = controller(&controller_bus, 6.5, &["--config", config.to_str().unwrap()]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
@@ -278,24 +277,7 @@ fn a_supervisor_on_the_bus_sets_the_reference_and_the_step_tracks_as_in_the_benc
     // The plant also sends the step's reference as PositionSetpoint frames; the controller
     // tracks the latest set-point (`--reference can`) and monitors it as an input.
     let (plant_bus, controller_bus) = buses();
-    let duration = "8".to_string();
-    let p = spawn(
-        PLANT,
-        &[
-            "--scenario",
-            "step",
-            "--seed",
-            "1",
-            "--setpoints",
-            "--bus",
-            &plant_bus,
-            "--duration",
-            &duration,
-            "--wait-s",
-            "20",
-            "--json",
-        ],
-    );
+    let p = plant(&plant_bus, 8.0, "", &["--setpoints"]);
     let c = spawn(
         CONTROLLER,
         &[
@@ -333,7 +315,7 @@ fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
     // Sparse corruption: every corrupted frame fails its CRC (and the next of its message then
     // skips a counter); the loop runs on.
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 5.0, "corrupt=0.02");
+    let p = plant(&plant_bus, 5.0, "corrupt=0.02", &[]);
     // The controller outlives the plant, so it sees every frame the plant sent.
     let c = controller(&controller_bus, 6.5, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
@@ -352,7 +334,7 @@ fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
 
     // Persistent corruption: three rejections of one message in a row send it safe.
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 4.0, "corrupt=0.6");
+    let p = plant(&plant_bus, 4.0, "corrupt=0.6", &[]);
     let c = controller(&controller_bus, 3.0, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     let t = transitions(&c);
@@ -368,7 +350,7 @@ fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
 #[test]
 fn delayed_frames_are_late_but_valid_and_do_not_trip_the_timeout() {
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 5.0, "delay-ms=30");
+    let p = plant(&plant_bus, 5.0, "delay-ms=30", &[]);
     let c = controller(&controller_bus, 4.0, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     assert_eq!(transitions(&c), pair(&[("run", "none"), ("safe", "shutdown")]));
@@ -383,7 +365,7 @@ fn delayed_frames_are_late_but_valid_and_do_not_trip_the_timeout() {
 #[test]
 fn a_stalled_plant_sends_the_controller_safe_within_a_period_of_the_timeout_and_it_recovers() {
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 5.0, "stall-at-s=2,stall-for-s=1");
+    let p = plant(&plant_bus, 5.0, "stall-at-s=2,stall-for-s=1", &[]);
     let c = controller(&controller_bus, 4.5, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     let beats = p["heartbeat"].as_array().unwrap();
@@ -422,7 +404,7 @@ fn a_stalled_plant_sends_the_controller_safe_within_a_period_of_the_timeout_and_
 #[test]
 fn a_killed_plant_sends_the_controller_safe() {
     let (plant_bus, controller_bus) = buses();
-    let mut p = plant(&plant_bus, 10.0, "");
+    let mut p = plant(&plant_bus, 10.0, "", &[]);
     let spawned = Instant::now();
     let c = controller(&controller_bus, 3.0, &[]);
     std::thread::sleep(Duration::from_millis(1500));
@@ -461,7 +443,7 @@ fn sigterm_sends_the_safe_command_as_the_last_frames_flushes_the_log_and_exits_0
     std::fs::write(&config, "[safe_state]\nvalve_a = 0.2\nvalve_b = 0.35\n").unwrap();
     let log = dir.join("bus.log");
     let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 4.0, "");
+    let p = plant(&plant_bus, 4.0, "", &[]);
     let c = controller(
         &controller_bus,
         60.0,
@@ -503,7 +485,7 @@ fn sigterm_sends_the_safe_command_as_the_last_frames_flushes_the_log_and_exits_0
 fn over_slcan_on_a_pty_pair_the_step_tracks_within_10_percent_of_the_benchmark() {
     let modem = valveless_deploy::bus::slcan::NullModem::new().unwrap();
     let [controller_end, plant_end] = modem.paths();
-    let p = plant(&format!("slcan:{plant_end}"), 6.0, "");
+    let p = plant(&format!("slcan:{plant_end}"), 6.0, "", &[]);
     let c = controller(&format!("slcan:{controller_end}"), 7.0, &[]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     assert_eq!(p["periods"], 300);
