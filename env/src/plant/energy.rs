@@ -2,17 +2,21 @@
 //! substep and integrated once per control period.
 //!
 //! ```text
-//! input  = pump delivered − pump regenerated + P0·(Q_cv − Q_returned)       (Fig. 5.16: motoring
+//! input  = pump delivered − pump regenerated + P0·(Q_supplied − Q_returned) (Fig. 5.16: motoring
 //!                                                                            regenerates)
 //! losses = Σ_valves (p − P0)·Q + Σ_k p_k·C_ext·p_k + Δp·C_ip·Δp + (F_fric + b·v)·v + c_stop·v²
 //!          + F_ext·v
 //! stored = ½m·Δ(v²) + m·g·Δx + Σ_k ∫(V_k/β)·p_k dp_k + Δ(½k_stop·penetration²)
 //! ```
 //! and `input − losses − stored` ([`EnergyAccount::balance_residual_j`]) is zero for an exact
-//! integration. Each power is integrated by the rectangle rule at the substep ends (the common
+//! integration. A valve between a line and the charge line passes flow either way: whatever
+//! enters a line from the charge line (check valves, and the make-up flow through the open
+//! shuttle or a flow-control valve while the line is below P0) is supplied, whatever leaves a
+//! line for it is returned, so both terms are non-negative and their sum is the gross exchange. Each power is integrated by the rectangle rule at the substep ends (the common
 //! factor h applied once per period); the stored-energy changes that telescope over the substeps
 //! are taken from the period's first and last state.
 
+use super::circuit::at_least;
 use super::{Plant, PlantState, StepEvents};
 use serde::{Deserialize, Serialize};
 
@@ -24,9 +28,12 @@ pub struct EnergyAccount {
     pub pump_delivered_j: f64,
     /// Energy the pump regenerated in motoring mode, ∫ max(0, −(p_a − p_b)·Q_geo) dt (Fig. 5.16).
     pub pump_regenerated_j: f64,
-    /// Energy the charge line supplied through the check valves, ∫ P0·Q_cv dt.
+    /// Energy the charge line supplied, ∫ P0·Q_in dt, Q_in the flow into the lines through the
+    /// check valves and through the shuttle and flow-control valves while a line is below P0
+    /// (the make-up flow of Figs. 4.3–4.6).
     pub charge_supplied_j: f64,
-    /// Energy returned to the charge line through shuttle, flow-control and relief valves.
+    /// Energy returned to the charge line, ∫ P0·Q_out dt, Q_out the flow out of the lines
+    /// through shuttle, flow-control and relief valves while a line is above P0.
     pub charge_returned_j: f64,
     /// Throttling loss in the check valves.
     pub check_valve_loss_j: f64,
@@ -94,9 +101,9 @@ impl EnergyAccount {
 pub(crate) struct PowerSums {
     pub pump_delivered_w: f64,
     pub pump_regenerated_w: f64,
-    /// Check valve flow from the charge line [m³/s] (times P0: the power supplied).
-    pub check_flow_m3_per_s: f64,
-    /// Shuttle, flow-control and relief flow to the charge line [m³/s].
+    /// Flow from the charge line into the lines [m³/s] (times P0: the power supplied).
+    pub supplied_flow_m3_per_s: f64,
+    /// Flow from the lines to the charge line [m³/s].
     pub returned_flow_m3_per_s: f64,
     pub check_valve_loss_w: f64,
     pub shuttle_valve_loss_w: f64,
@@ -107,6 +114,25 @@ pub(crate) struct PowerSums {
     pub end_stop_loss_w: f64,
     /// Work compressing the oil, ∫ Σ (V/β)·p·dp, booked per substep [J].
     pub compression_j: f64,
+}
+
+/// The flows of one substep between the lines and the charge line, split by direction [m³/s].
+#[derive(Clone, Copy, Debug, Default)]
+struct ChargeExchange {
+    /// Into the lines.
+    supplied: f64,
+    /// Out of the lines.
+    returned: f64,
+}
+
+impl ChargeExchange {
+    /// Books the flow `q` from a line to the charge line through a two-way valve (negative: the
+    /// line draws make-up flow).
+    #[inline(always)]
+    fn add(&mut self, q: f64) {
+        self.returned += at_least(q, 0.0);
+        self.supplied += at_least(-q, 0.0);
+    }
 }
 
 /// The dissipation of one substep that the energy account needs from the mechanics.
@@ -160,25 +186,29 @@ impl Plant {
         }
         if p[0] < c.check_open_below || p[1] < c.check_open_below {
             let check = [c.check_flow(p[0]), c.check_flow(p[1])];
-            e.check_flow_m3_per_s += check[0] + check[1];
+            e.supplied_flow_m3_per_s += check[0] + check[1];
             e.check_valve_loss_w += -above_charge[0] * check[0] - above_charge[1] * check[1];
         }
-        let mut returned = shuttle[0] + shuttle[1];
+        let mut exchange = ChargeExchange::default();
+        exchange.add(shuttle[0]);
+        exchange.add(shuttle[1]);
         if new.valve_opening_a != 0.0 || new.valve_opening_b != 0.0 {
             let flow_control = [
                 c.flow_control_conductance(new.valve_opening_a) * above_charge[0],
                 c.flow_control_conductance(new.valve_opening_b) * above_charge[1],
             ];
-            returned += flow_control[0] + flow_control[1];
+            exchange.add(flow_control[0]);
+            exchange.add(flow_control[1]);
             e.flow_control_loss_w += above_charge[0] * flow_control[0] + above_charge[1] * flow_control[1];
         }
         let relief_open = p[0] > c.relief_pressure || p[1] > c.relief_pressure;
         if relief_open {
             let relief = [c.relief_flow(p[0]), c.relief_flow(p[1])];
-            returned += relief[0] + relief[1];
+            exchange.returned += relief[0] + relief[1];
             e.relief_loss_w += above_charge[0] * relief[0] + above_charge[1] * relief[1];
         }
-        e.returned_flow_m3_per_s += returned;
+        e.returned_flow_m3_per_s += exchange.returned;
+        e.supplied_flow_m3_per_s += exchange.supplied;
         e.shuttle_valve_loss_w += above_charge[0] * shuttle[0] + above_charge[1] * shuttle[1];
         let cross_port = c.cross_port_flow(p[0] - p[1]);
         e.leakage_loss_w +=
@@ -213,7 +243,7 @@ impl Plant {
         let e = &mut self.energy;
         e.pump_delivered_j += h * sums.pump_delivered_w;
         e.pump_regenerated_j += h * sums.pump_regenerated_w;
-        e.charge_supplied_j += h * c.charge * sums.check_flow_m3_per_s;
+        e.charge_supplied_j += h * c.charge * sums.supplied_flow_m3_per_s;
         e.charge_returned_j += h * c.charge * sums.returned_flow_m3_per_s;
         e.check_valve_loss_j += h * sums.check_valve_loss_w;
         e.shuttle_valve_loss_j += h * sums.shuttle_valve_loss_w;

@@ -113,8 +113,9 @@ fn booking_equals_the_account_of_the_flows() {
         });
         let p = [new.pressure_a_pa, new.pressure_b_pa];
         let sum = |f: &dyn Fn(usize) -> f64| f(0) + f(1);
-        let returned = |k: usize| q.shuttle[k] + q.flow_control[k] + q.relief[k];
-        let returned_abs = |k: usize| q.shuttle[k].abs() + q.flow_control[k].abs() + q.relief[k].abs();
+        // Two-way valves: flow to the charge line is returned, make-up flow from it supplied.
+        let returned = |k: usize| q.shuttle[k].max(0.0) + q.flow_control[k].max(0.0) + q.relief[k];
+        let supplied = |k: usize| q.check[k] + (-q.shuttle[k]).max(0.0) + (-q.flow_control[k]).max(0.0);
         let leakage = sum(&|k| p[k] * q.external_leakage[k]) + (p[0] - p[1]) * q.cross_port_leakage;
         let leakage_abs = sum(&|k| (p[k] * q.external_leakage[k]).abs()) + ((p[0] - p[1]) * q.cross_port_leakage).abs();
         // (booked, from the flows, scale of the summed terms)
@@ -123,14 +124,14 @@ fn booking_equals_the_account_of_the_flows() {
             (h * e.pump_delivered_w, h * pump.max(0.0), h * pump.abs()),
             (h * e.pump_regenerated_w, h * (-pump).max(0.0), h * pump.abs()),
             (
-                h * c.charge * e.check_flow_m3_per_s,
-                h * c.charge * sum(&|k| q.check[k]),
-                h * c.charge * sum(&|k| q.check[k]),
+                h * c.charge * e.supplied_flow_m3_per_s,
+                h * c.charge * sum(&supplied),
+                h * c.charge * sum(&supplied),
             ),
             (
                 h * c.charge * e.returned_flow_m3_per_s,
                 h * c.charge * sum(&returned),
-                h * c.charge * sum(&returned_abs),
+                h * c.charge * sum(&returned),
             ),
             (
                 h * e.check_valve_loss_w,
