@@ -1,9 +1,10 @@
-"""Training learned policies with stable-baselines3 on the Rust vector environment (DESIGN §5).
+"""Training learned policies with stable-baselines3 (or its JAX implementation SBX) on the Rust
+vector environment (DESIGN §5).
 
 Run as::
 
     python -m valveless.train --algo sac --config policies/configs/sac.toml \\
-        --timesteps 300000 --seed 0 --out policies/sac
+        --timesteps 300000 --seed 0 --out policies/sac [--backend sb3|sbx]
 
 It trains on ``valveless.sb3.VecEnv`` (all environments in one Rust batch) with the domain
 randomization of the config's training scenario, normalizes observations (and optionally
@@ -12,10 +13,13 @@ it through the Rust benchmark (``policy:<dir>``, the leaderboard's score) on hel
 seeds; the best evaluation is kept as the policy directory ``--out`` (``policy.safetensors``,
 ``manifest.json``, see :mod:`valveless.policy`), next to ``config.toml`` (the config as used),
 ``curves.json`` and ``curves.svg`` (training return and evaluation score against steps).
-Checkpoints of the SB3 model go to ``--out/checkpoints/``.
+Checkpoints of the model go to ``--out/checkpoints/``. ``--backend`` picks the learner
+(:mod:`valveless.training`): ``sb3`` (torch, the default) or ``sbx`` (JAX).
 
-The run is reproducible from ``--seed`` with ``--threads 1`` (torch and the batch on one
-thread). Config format: ``policies/configs/README.md``.
+The run is reproducible from ``--seed`` with ``--threads 1`` (the learner and the batch on one
+thread). The record of a run (``manifest.json``, ``config.toml``) holds the paths inside the
+repository relative to its root, never a path of the machine. Config format:
+``policies/configs/README.md``.
 """
 
 from __future__ import annotations
@@ -24,7 +28,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import shutil
 import sys
 import time
@@ -35,12 +38,12 @@ from typing import Any
 
 import numpy as np
 
-import valveless
 from valveless import _core
 from valveless import policy as policy_export
+from valveless import training
 
-#: Algorithms this entry point trains.
-ALGORITHMS = ("ppo", "sac", "td3")
+#: Algorithms this entry point trains (each backend trains some: ``training.ALGORITHMS``).
+ALGORITHMS = tuple(dict.fromkeys(a for algos in training.ALGORITHMS.values() for a in algos))
 #: Training environment i of run seed S is first seeded with TRAINING_SEED_BASE·(S + 1) + i, far
 #: from the small seeds that benchmark suites and evaluations use.
 TRAINING_SEED_BASE = 1_000_000
@@ -52,7 +55,7 @@ ENV_KEYS = {
 SECTIONS = {"name", "env", "normalize", "eval", *ALGORITHMS}
 NORMALIZE_KEYS = {"observation", "reward", "clip_observation", "clip_reward"}
 EVAL_KEYS = {"scenario", "suite", "seeds", "every_steps"}
-POLICY_KEYS = {"net_arch", "activation", "log_std_init"}
+POLICY_KEYS = set().union(*training.POLICY_KEYS.values())
 
 
 class ConfigError(ValueError):
@@ -85,9 +88,18 @@ def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str, path: P
         )
 
 
-def load_config(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
-    """Reads a training config, resolving scenario paths against the file's folder."""
+def load_config(path: str | os.PathLike[str], algo: str, backend: str = training.DEFAULT_BACKEND) -> dict[str, Any]:
+    """Reads a training config for ``algo`` on ``backend``, resolving scenario paths against the
+    file's folder."""
     path = Path(path)
+    if backend not in training.ALGORITHMS:
+        raise ConfigError(f"unknown backend {backend!r} (known: {', '.join(training.ALGORITHMS)})")
+    if algo not in training.ALGORITHMS[backend]:
+        others = [b for b, algos in training.ALGORITHMS.items() if algo in algos]
+        raise ConfigError(
+            f"the {backend} backend does not train {algo!r} (it trains {', '.join(training.ALGORITHMS[backend])}"
+            + (f"; {algo} is on --backend {others[0]}" if others else "") + ")"
+        )
     try:
         with open(path, "rb") as f:
             config = tomllib.load(f)
@@ -107,6 +119,12 @@ def load_config(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
     hyper = dict(config[algo])
     policy = dict(hyper.pop("policy", {}))
     _check_keys(policy, POLICY_KEYS, f"[{algo}.policy]", path)
+    _check_keys(policy, set(training.POLICY_KEYS[backend]), f"[{algo}.policy] (the {backend} backend)", path)
+    policy.setdefault("activation", "tanh" if algo == "ppo" else "relu")
+    for key, value in training.POLICY_DEFAULTS.get(algo, {}).items():
+        policy.setdefault(key, value)
+    if policy["activation"] not in ("relu", "tanh"):
+        raise ConfigError(f"{path}: [{algo}.policy] activation {policy['activation']!r}: use relu or tanh")
 
     def resolve(value: str) -> str:
         candidate = path.parent / value
@@ -131,24 +149,50 @@ def load_config(path: str | os.PathLike[str], algo: str) -> dict[str, Any]:
         "normalize": normalize,
         "eval": evaluation,
         "algorithm": algo,
+        "backend": backend,
         "hyperparameters": hyper,
         "policy": policy,
     }
 
 
-def _versions() -> dict[str, str]:
-    import gymnasium
-    import stable_baselines3
-    import torch
+def repository_root(path: Path) -> Path | None:
+    """The valveless checkout holding ``path`` (the nearest folder at or above it whose
+    ``pyproject.toml`` is valveless'), or None."""
+    for folder in (path, *path.parents):
+        try:
+            with open(folder / "pyproject.toml", "rb") as f:
+                if tomllib.load(f).get("project", {}).get("name") == "valveless":
+                    return folder
+        except (OSError, tomllib.TOMLDecodeError):
+            continue
+    return None
 
-    return {
-        "valveless": valveless.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-    }
+
+def portable(value: Any) -> Any:
+    """``value`` with every string that is an absolute path inside a valveless checkout made
+    relative to that checkout's root (lists and tables too), so a record names no path of the
+    machine it was made on; other strings stay as they are."""
+    if isinstance(value, Mapping):
+        return {k: portable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [portable(v) for v in value]
+    if isinstance(value, str) and os.path.isabs(value):
+        root = repository_root(Path(value).parent)
+        if root is not None:
+            return Path(os.path.relpath(value, root)).as_posix()
+    return value
+
+
+def _portable_command(argv: Sequence[str]) -> str:
+    """The command line with absolute paths inside the checkout made relative (``--out=PATH``
+    too)."""
+    words = []
+    for word in argv:
+        flag, eq, value = word.partition("=")
+        words.append(f"{flag}={portable(value)}" if eq and flag.startswith("--") else portable(word))
+    return " ".join(words)
+
+
 
 
 def _svg_curves(curves: Sequence[Mapping[str, Any]], title: str) -> str:
@@ -210,15 +254,16 @@ def train(
     """Trains, evaluates and exports; returns the summary written to ``curves.json``.
     ``command`` is recorded in the manifest (how the run was started). ``on_evaluation(point,
     best)`` is called after each evaluation, once ``out`` holds its files (a sweep reports the
-    score from there)."""
-    import torch
-    from stable_baselines3 import PPO, SAC, TD3
+    score from there). The learner is ``config["backend"]`` (:mod:`valveless.training`)."""
+    algo = config["algorithm"]
+    backend_name = config.get("backend", training.DEFAULT_BACKEND)
+    backend = training.backend(backend_name)
+    backend.configure(threads)
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from valveless.sb3 import VecEnv
 
-    torch.set_num_threads(threads)
     env_options = {k: v for k, v in config["env"].items() if k != "num_envs"}
     num_envs = int(config["env"].get("num_envs", 8))
     seed_root = TRAINING_SEED_BASE * (seed + 1)
@@ -249,31 +294,24 @@ def train(
         clip_reward=float(norm.get("clip_reward", 10.0)),
         gamma=gamma,
     )
-    activations = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}
-    policy = config["policy"]
-    activation = policy.get("activation", "tanh" if config["algorithm"] == "ppo" else "relu")
-    if activation not in activations:
-        raise ConfigError(f"[{config['algorithm']}.policy] activation {activation!r}: use relu or tanh")
-    policy_kwargs = {"net_arch": list(policy.get("net_arch", [64, 64])),
-                     "activation_fn": activations[activation]}
-    if "log_std_init" in policy:
-        policy_kwargs["log_std_init"] = float(policy["log_std_init"])
-    algo_class = {"ppo": PPO, "sac": SAC, "td3": TD3}[config["algorithm"]]
-    model = algo_class(
-        "MlpPolicy", normalized, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs,
-        tensorboard_log=tensorboard, **config["hyperparameters"],
-    )
+    try:
+        model = backend.make_model(algo, normalized, seed=seed, policy=config["policy"],
+                                   hyperparameters=config["hyperparameters"], tensorboard=tensorboard)
+    except TypeError as e:
+        venv.close()
+        raise ConfigError(f"[{algo}] or [{algo}.policy] for the {backend_name} backend: {e}") from None
     out.mkdir(parents=True, exist_ok=True)
     checkpoints = out / "checkpoints"
     checkpoints.mkdir(exist_ok=True)
     candidate = checkpoints / "candidate"
-    training = {
-        "config": config,
+    record = {
+        "config": portable(config),
+        "backend": backend_name,
         "timesteps": timesteps,
         "seed": seed,
         "training_seed_roots": [seed_root + i for i in range(num_envs)],
         "evaluation_seeds": list(config["eval"]["seeds"]),
-        "versions": _versions(),
+        "versions": training.versions(backend_name),
         "command": command,
     }
     curves: list[dict[str, Any]] = []
@@ -283,8 +321,8 @@ def train(
     def export_to(directory: Path, golden: np.ndarray) -> None:
         policy_export.export(
             model, normalized, directory, name=config["name"], observation=observation,
-            action=action, control_period_s=control_period_s,
-            training={**training, "trained_timesteps": int(model.num_timesteps),
+            action=action, control_period_s=control_period_s, algorithm=algo,
+            training={**record, "trained_timesteps": int(model.num_timesteps),
                       "wall_time_s": round(time.monotonic() - started, 1)},
             golden_observations=golden,
         )
@@ -339,7 +377,7 @@ def train(
                 checkpoint()
             return True
 
-    (out / "config.toml").write_text(_toml_of(config))
+    (out / "config.toml").write_text(_toml_of(portable(config)))
     model.learn(total_timesteps=timesteps, callback=Evaluation(), progress_bar=progress)
     if not curves or curves[-1]["timesteps"] != model.num_timesteps:
         checkpoint()
@@ -361,7 +399,9 @@ def _toml_of(config: Mapping[str, Any]) -> str:
             return "[" + ", ".join(value(x) for x in v) + "]"
         return repr(v)
 
-    lines = [f"# The configuration of this training run, as resolved by valveless.train.",
+    lines = ["# The configuration of this training run, as resolved by valveless.train (paths relative",
+             "# to the repository's root), for the backend "
+             f"{config.get('backend', training.DEFAULT_BACKEND)} (--backend).",
              f"name = {value(config['name'])}", ""]
     for section in ("env", "normalize", "eval"):
         table = config[section]
@@ -382,12 +422,15 @@ def _toml_of(config: Mapping[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m valveless.train", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algo", choices=ALGORITHMS, required=True)
+    parser.add_argument("--algo", choices=ALGORITHMS, required=True,
+                        help="; ".join(f"{b}: {', '.join(a)}" for b, a in training.ALGORITHMS.items()))
+    parser.add_argument("--backend", choices=tuple(training.ALGORITHMS), default=training.DEFAULT_BACKEND,
+                        help="the learner: sb3 (stable-baselines3 on torch, default) or sbx (its JAX implementation)")
     parser.add_argument("--config", required=True, help="training config (policies/configs/*.toml)")
     parser.add_argument("--timesteps", type=int, required=True, help="environment steps to train")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (torch, SB3, environments)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (learner, environments)")
     parser.add_argument("--out", required=True, help="policy directory to write")
-    parser.add_argument("--threads", type=int, default=1, help="torch and batch threads (1 = reproducible)")
+    parser.add_argument("--threads", type=int, default=1, help="learner and batch threads (1 = reproducible)")
     parser.add_argument("--tensorboard", default=None, help="TensorBoard log folder (needs tensorboard)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--tune", default=None, metavar="SWEEP_TOML",
@@ -404,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads < 1:
         parser.error(f"--threads must be ≥ 1, got {args.threads}")
     try:
-        config = load_config(args.config, args.algo)
+        config = load_config(args.config, args.algo, args.backend)
     except (ConfigError, FileNotFoundError) as e:
         parser.error(str(e))
     if args.tensorboard is not None:
@@ -419,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             import tqdm  # noqa: F401
         except ImportError:
             progress = False
-    command = " ".join(["python -m valveless.train", *(argv if argv is not None else sys.argv[1:])])
+    command = _portable_command(["python -m valveless.train", *(argv if argv is not None else sys.argv[1:])])
     if args.tune is not None:
         from valveless.distributed import tune
 
@@ -430,9 +473,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(str(e))
         print(report)
         return 0
-    summary = train(config, timesteps=args.timesteps, seed=args.seed, out=Path(args.out),
-                    threads=args.threads, progress=progress, tensorboard=args.tensorboard,
-                    command=command)
+    try:
+        summary = train(config, timesteps=args.timesteps, seed=args.seed, out=Path(args.out),
+                        threads=args.threads, progress=progress, tensorboard=args.tensorboard,
+                        command=command)
+    except ConfigError as e:
+        parser.error(str(e))
     best = summary["best"]
     print(f"best evaluation score {best['score']:.2f} at {best['timesteps']} steps -> {args.out}")
     return 0

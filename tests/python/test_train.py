@@ -124,3 +124,105 @@ def test_a_run_is_reproducible_from_its_seed_on_one_thread(tmp_path):
                     "--out", str(out), "--no-progress"])
         weights.append((out / "policy.safetensors").read_bytes())
     assert weights[0] == weights[1]
+
+
+def _strings(value):
+    if isinstance(value, dict):
+        for v in value.values():
+            yield from _strings(v)
+    elif isinstance(value, list):
+        for v in value:
+            yield from _strings(v)
+    elif isinstance(value, str):
+        yield value
+
+
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in (ROOT / "policies").glob("*/manifest.json")))
+def test_committed_policies_name_no_path_of_the_machine_they_were_trained_on(name):
+    directory = ROOT / "policies" / name
+    manifest = policy.read_manifest(directory)
+    absolute = [s for s in _strings(manifest) if s.startswith("/")]
+    assert not absolute, absolute
+    config = manifest["training"]["config"]
+    assert (ROOT / config["env"]["scenario"]).is_file(), "recorded relative to the repository's root"
+    text = (directory / "config.toml").read_text()
+    assert '"/' not in text
+    assert f'scenario = "{config["env"]["scenario"]}"' in text
+
+
+def test_records_make_paths_inside_the_repository_relative_to_its_root(tmp_path):
+    inside = ROOT / "policies/configs/training.toml"
+    assert train.portable(str(inside)) == "policies/configs/training.toml"
+    assert train.portable({"env": {"scenario": str(inside), "num_envs": 8}, "seeds": [str(inside)]}) == {
+        "env": {"scenario": "policies/configs/training.toml", "num_envs": 8},
+        "seeds": ["policies/configs/training.toml"],
+    }
+    outside = tmp_path / "training.toml"
+    assert train.portable(str(outside)) == str(outside), "a path outside any checkout stays as it is"
+    assert train.portable("randomized") == "randomized"
+    command = train._portable_command(["python -m valveless.train", "--config", str(ROOT / "policies/configs/sac.toml"),
+                                       f"--out={ROOT / 'runs/x'}"])
+    assert command == "python -m valveless.train --config policies/configs/sac.toml --out=runs/x"
+    # load_config resolves to absolute paths for the run; the record is portable.
+    config = train.load_config(ROOT / "policies/configs/sac.toml", "sac")
+    assert Path(config["env"]["scenario"]).is_absolute()
+    assert train.portable(config)["env"]["scenario"] == "policies/configs/training.toml"
+    assert 'scenario = "policies/configs/training.toml"' in train._toml_of(train.portable(config))
+
+
+def _unmet(*args):
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, str(ROOT / "scripts/unmet-requirements"), *args],
+                         capture_output=True, text=True, check=False)
+    return run.returncode, run.stdout.split(), run.stderr
+
+
+def test_unmet_requirements_reports_pinned_packages_installed_at_another_version(tmp_path):
+    constraints = tmp_path / "constraints.txt"
+    constraints.write_text(f"# the stack\nnumpy=={np.__version__}\ngymnasium==0.0.1  # not installed at that\n"
+                           "not-a-package-here==1.0\n")
+    status, unmet, _ = _unmet("--extra", "train", "--constraints", str(constraints))
+    assert status == 0
+    assert "gymnasium==0.0.1" in unmet, "installed at another version: its pin is printed"
+    assert not any(u.startswith("numpy") for u in unmet), "installed at the pin"
+    assert "not-a-package-here==1.0" not in unmet, "not installed, not required: pip brings it in if needed"
+    constraints.write_text("numpy>=1\n")
+    status, _, err = _unmet("--extra", "train", "--constraints", str(constraints))
+    assert status != 0 and "not a pin" in err and "constraints.txt:1" in err
+
+
+def test_the_setup_pins_the_training_stack_the_committed_policies_record():
+    pins = dict(line.split("==") for line in (ROOT / "constraints.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    assert {"torch", "stable-baselines3", "gymnasium", "numpy"} <= set(pins)
+    for manifest in (ROOT / "policies").glob("*/manifest.json"):
+        recorded = json.loads(manifest.read_text())["training"]["versions"]
+        assert recorded["torch"].split("+")[0] == pins["torch"], manifest
+        assert recorded["stable_baselines3"] == pins["stable-baselines3"], manifest
+        assert recorded["numpy"] == pins["numpy"], manifest
+    for script in ("scripts/setup-python", "scripts/train-policies"):
+        text = (ROOT / script).read_text()
+        assert "--constraints constraints.txt" in text and "-c constraints.txt" in text, script
+
+
+def test_the_version_check_names_each_library_that_differs_from_the_training(tmp_path, capsys):
+    from valveless import training
+    from valveless.training import __main__ as check
+
+    for name, versions in (("same", training.versions("sb3")),
+                           ("older", {**training.versions("sb3"), "torch": "2.0.0", "numpy": "1.0"})):
+        (tmp_path / name).mkdir()
+        manifest = json.loads((ROOT / "policies/ppo/manifest.json").read_text())
+        manifest["training"]["versions"] = versions
+        (tmp_path / name / "manifest.json").write_text(json.dumps(manifest))
+    assert check.main([str(tmp_path / "same"), str(tmp_path / "older")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "are those of its training" in out[0]
+    assert "differ" in out[1] and "torch" in out[1] and "(trained with 2.0.0)" in out[1] and "numpy" in out[1]
+    assert "gymnasium" not in out[1]
+    assert check.main(["--strict", str(tmp_path / "older")]) == 1
+    assert check.main(["--strict", str(tmp_path / "same")]) == 0
+    assert check.main(["--strict", str(tmp_path / "missing")]) == 1
+    assert "cannot read" in capsys.readouterr().err
