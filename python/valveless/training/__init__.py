@@ -26,8 +26,9 @@ ALGORITHMS: dict[str, tuple[str, ...]] = {
 POLICY_KEYS: dict[str, frozenset[str]] = {
     "sb3": frozenset({"net_arch", "critic_net_arch", "activation", "log_std_init"}),
     "sbx": frozenset({
-        "net_arch", "critic_net_arch", "activation", "log_std_init", "n_critics", "dropout_rate",
-        "layer_norm", "batch_norm", "batch_norm_actor", "batch_norm_momentum", "renorm_warmup_steps",
+        "net_arch", "critic_net_arch", "activation", "log_std_init", "n_critics", "n_quantiles",
+        "dropout_rate", "layer_norm", "batch_norm", "batch_norm_actor", "batch_norm_momentum",
+        "renorm_warmup_steps",
     }),
 }
 #: Network options an algorithm implies unless its ``[ALGO.policy]`` sets them: DroQ's critics
