@@ -87,6 +87,11 @@ pub struct ReconnectConfig {
     pub max_backoff_ms: u64,
 }
 
+impl ReconnectConfig {
+    /// The shortest first wait and the longest wait [ms].
+    pub const RANGE_MS: (u64, u64) = (10, 60_000);
+}
+
 impl Default for ReconnectConfig {
     fn default() -> Self {
         Self {
@@ -129,7 +134,8 @@ impl DeployConfig {
         Ok(config)
     }
 
-    /// Checks the ranges of every field.
+    /// Checks the ranges of every field; each message names the field, its value and the
+    /// rule.
     pub fn validate(&self) -> Result<(), String> {
         for (field, value) in [
             ("safe_state.valve_a", self.safe_state.valve_a),
@@ -141,9 +147,12 @@ impl DeployConfig {
         }
         self.safety.validate()?;
         let r = &self.reconnect;
-        if r.initial_backoff_ms == 0 || r.max_backoff_ms < r.initial_backoff_ms {
+        let (least, most) = ReconnectConfig::RANGE_MS;
+        if !(least <= r.initial_backoff_ms && r.initial_backoff_ms <= r.max_backoff_ms && r.max_backoff_ms <= most) {
             return Err(format!(
-                "reconnect.initial_backoff_ms = {}, max_backoff_ms = {}: need 1 ≤ initial ≤ max",
+                "reconnect.initial_backoff_ms = {}, max_backoff_ms = {}: need {least} ≤ initial ≤ max ≤ {most} \
+                 (a shorter wait reopens a failing device in a busy loop; a longer one leaves the bus \
+                 unwatched for over a minute)",
                 r.initial_backoff_ms, r.max_backoff_ms
             ));
         }
@@ -168,6 +177,18 @@ impl DeployConfig {
             (None, Some(scenario)) => Ok(scenario.nominal),
             (None, None) => valveless_env::config::preset("testbed").map_err(|e| invalid("prior", e.to_string())),
         }
+    }
+}
+
+/// A time given on a command line [s]: `value` must be finite, positive and at most `max_s`;
+/// the error names `flag`, the value and, in `why`, the reason for the bound.
+pub fn check_seconds(flag: &str, value: f64, max_s: f64, why: &str) -> Result<f64, String> {
+    if value.is_finite() && value > 0.0 && value <= max_s {
+        Ok(value)
+    } else {
+        Err(format!(
+            "{flag} {value:?}: must be a positive number of seconds up to {max_s} ({why})"
+        ))
     }
 }
 
@@ -269,9 +290,30 @@ mod tests {
                 "[reconnect]\ninitial_backoff_ms = 500\nmax_backoff_ms = 100\n",
                 "initial ≤ max",
             ),
+            ("[reconnect]\nmax_backoff_ms = 600000\n", "max ≤ 60000"),
+            ("[reconnect]\ninitial_backoff_ms = 1\n", "need 10 ≤ initial"),
+            (
+                "[safety]\nsensor_timeout_periods = 100000\n",
+                "safety.sensor_timeout_periods = 100000: must be 1…50 periods",
+            ),
+            ("[safety]\nrecovery_frames = 10\n", "unknown field `recovery_frames`"),
         ] {
             let e = DeployConfig::parse(text, "deploy.toml").unwrap_err().to_string();
             assert!(e.starts_with("deploy.toml: ") && e.contains(needle), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn times_on_a_command_line_are_bounded_and_the_message_says_why() {
+        assert_eq!(check_seconds("--duration", 17.0, 60.0, "a minute"), Ok(17.0));
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e19, 1e300] {
+            let e = check_seconds("--duration", bad, 60.0, "a minute").unwrap_err();
+            assert!(
+                e.starts_with(&format!(
+                    "--duration {bad:?}: must be a positive number of seconds up to 60 (a minute)"
+                )),
+                "{e}"
+            );
         }
     }
 

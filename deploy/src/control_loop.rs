@@ -25,13 +25,27 @@
 //! state machine, the controller and encoding; the send latency is from the tick's due time to
 //! its last frame sent (wake-up jitter included). Both are summarized as percentiles.
 //!
+//! **Stall.** A tick that starts late by more than the sensor timeout (the process was stopped,
+//! or starved) finds a backlog of stale frames: the state machine forgets every input and
+//! re-enters init ([`Safety::stalled`]), the decoder's alive counters restart, and the
+//! controller is reset before it drives again.
+//!
+//! **Frames of other messages.** A frame of a message this controller does not consume (its
+//! own commands and heartbeat echoed or sent by a second controller, a set-point without
+//! `--reference can`) is counted apart, `foreign_frames` if valid and `foreign_rejected` if not,
+//! and never counts against a sensor; so are unknown identifiers (`unknown_id`).
+//!
 //! **Transport loss** ([`BusError::Io`]) sends the machine safe; the bus is opened again after
-//! a wait that doubles from `reconnect.initial_backoff_ms` to `max_backoff_ms`, and the
-//! decoder's alive counters restart. **Stop** (SIGINT/SIGTERM, or `--duration` reached): the
-//! safe command goes out, the bus log is flushed, and the summary is returned.
+//! a wait that doubles with every loss or failed open, from `reconnect.initial_backoff_ms` to
+//! `max_backoff_ms`, and the decoder's alive counters restart. The wait returns to its first
+//! value only once a connection has carried traffic (valid input frames received, every send
+//! accepted) for as long as the longest wait: a device that opens but fails a moment later
+//! is retried ever more slowly, not every 100 ms. **Stop** (SIGINT/SIGTERM, or `--duration`
+//! reached): the safe command goes out, the bus log is flushed, and the summary is returned.
 
 use crate::candump::CandumpLog;
 use crate::config::{ReconnectConfig, SafeState};
+use crate::event_log::EventLog;
 use crate::frame::{Bus, BusError, Frame};
 use crate::messages::{
     ControllerState, Decoder, Encoder, FrameFault, Message, MessageKind, NodeIds, SafeReason, Status,
@@ -72,7 +86,8 @@ pub struct LoopSettings {
     pub reconnect: ReconnectConfig,
     /// Pump current saturation of the driver [mA] (the prior's i_max).
     pub max_current_ma: f64,
-    /// Stop after this long [s] (`None`: until SIGINT/SIGTERM).
+    /// Stop after this long [s] (`None`: until SIGINT/SIGTERM; a duration past what the
+    /// monotonic clock can hold is taken as none).
     pub duration_s: Option<f64>,
 }
 
@@ -116,8 +131,12 @@ pub struct ControlLoop {
     deadline_misses: u64,
     last_compute_us: u16,
     frames_received: u64,
+    valid_input_frames: u64,
     foreign_frames: u64,
+    foreign_rejected: u64,
+    unknown_id: u64,
     encode_errors: u64,
+    events: EventLog,
 }
 
 impl ControlLoop {
@@ -140,8 +159,12 @@ impl ControlLoop {
             deadline_misses: 0,
             last_compute_us: 0,
             frames_received: 0,
+            valid_input_frames: 0,
             foreign_frames: 0,
+            foreign_rejected: 0,
+            unknown_id: 0,
             encode_errors: 0,
+            events: EventLog::new(Instant::now()),
         }
     }
 
@@ -180,7 +203,7 @@ impl ControlLoop {
                     Message::Setpoint {
                         position_m,
                         velocity_m_per_s,
-                    } => {
+                    } if self.safety.monitors(Input::Setpoint) => {
                         l.setpoint = Reference {
                             position_m,
                             velocity_m_per_s,
@@ -188,16 +211,29 @@ impl ControlLoop {
                         };
                         Input::Setpoint
                     }
-                    // Commands and heartbeats of another controller on the bus.
-                    Message::PumpCommand { .. } | Message::ValveCommand { .. } | Message::Status(_) => {
+                    // Commands and heartbeats of another controller on the bus (or our own,
+                    // echoed), a set-point nobody asked for.
+                    _ => {
                         self.foreign_frames += 1;
                         return;
                     }
                 };
+                self.valid_input_frames += 1;
                 self.safety.valid(input);
             }
-            Err(fault) => self.safety.rejected(input_of(&fault), Rejection::of(&fault)),
+            Err(fault) => match fault.message().and_then(input_of) {
+                Some(input) if self.safety.monitors(input) => self.safety.rejected(input, Rejection::of(&fault)),
+                _ if matches!(fault, FrameFault::UnknownId { .. }) => self.unknown_id += 1,
+                _ => self.foreign_rejected += 1,
+            },
         }
+    }
+
+    /// This tick started late by more than the sensor timeout (module docs): what arrived
+    /// meanwhile is stale; the machine re-enters init and the decoder's counters restart.
+    pub fn stalled(&mut self) -> Option<Transition> {
+        self.decoder.reset();
+        self.safety.stalled()
     }
 
     /// Counts missed deadlines (reported on the heartbeat).
@@ -260,7 +296,7 @@ impl ControlLoop {
             Ok(frames) => frames,
             Err(fault) => {
                 self.encode_errors += 1;
-                eprintln!("event=encode_error error=\"{fault}\"");
+                self.events.throttled("encode_error", &[("error", &fault.to_string())]);
                 command = self.safe_command();
                 self.encode(&command, state).unwrap_or_default()
             }
@@ -346,22 +382,25 @@ impl ControlLoop {
         };
         let mut bus = Some(open()?);
         summary.bus = bus.as_ref().map(|b| b.describe()).unwrap_or_default();
-        let backoff_range = (
-            Duration::from_millis(self.settings.reconnect.initial_backoff_ms),
-            Duration::from_millis(self.settings.reconnect.max_backoff_ms),
-        );
-        let mut backoff = backoff_range.0;
+        let mut backoff = Backoff::new(&self.settings.reconnect);
         let mut reconnect_at = Instant::now();
-        let mut compute_ns: Vec<u64> = Vec::new();
-        let mut latency_ns: Vec<u64> = Vec::new();
+        // Since when the current connection has been up, and the valid frames before it: the
+        // back-off restarts once it has carried traffic for the longest wait.
+        let mut connection: Option<(Instant, u64)> = None;
+        // Fixed-size histograms: a controller that runs for months keeps the same memory.
+        let mut compute_ns = Histogram::new();
+        let mut latency_ns = Histogram::new();
         let start = Instant::now();
-        let end = self.settings.duration_s.map(|d| start + Duration::from_secs_f64(d));
+        self.events = EventLog::new(start);
+        let end = self
+            .settings
+            .duration_s
+            .and_then(|d| Duration::try_from_secs_f64(d).ok())
+            .and_then(|d| start.checked_add(d));
+        let stall_after = period.mul_f64(f64::from(self.settings.safety.sensor_timeout_periods));
         let mut tick: u64 = 0;
-        log_event(
-            start,
-            "start",
-            &[("controller", &summary.controller), ("bus", &summary.bus)],
-        );
+        self.events
+            .event("start", &[("controller", &summary.controller), ("bus", &summary.bus)]);
         loop {
             let due = start + period.mul_f64(tick as f64);
             let until = end.map_or(due, |e| e.min(due));
@@ -376,20 +415,18 @@ impl ControlLoop {
                         match open() {
                             Ok(b) => {
                                 summary.reconnects += 1;
-                                log_event(start, "reconnected", &[("bus", &b.describe())]);
+                                self.events.event("reconnected", &[("bus", &b.describe())]);
+                                connection = Some((Instant::now(), self.valid_input_frames));
                                 bus = Some(b);
-                                backoff = backoff_range.0;
                                 continue;
                             }
                             Err(e) => {
-                                let wait = backoff.as_millis().to_string();
-                                log_event(
-                                    start,
+                                let wait = backoff.next();
+                                self.events.event(
                                     "reconnect_failed",
-                                    &[("error", &e.to_string()), ("retry_ms", &wait)],
+                                    &[("error", &e.to_string()), ("retry_ms", &wait.as_millis().to_string())],
                                 );
-                                reconnect_at = now + backoff;
-                                backoff = (backoff * 2).min(backoff_range.1);
+                                reconnect_at = now + wait;
                             }
                         }
                     }
@@ -411,47 +448,58 @@ impl ControlLoop {
                     Ok(false) => break false,
                     Err(BusError::Malformed { reason, .. }) => {
                         summary.malformed_input += 1;
-                        log_event(start, "malformed_input", &[("reason", &reason)]);
+                        self.events.throttled("malformed_input", &[("reason", &reason)]);
                     }
                     Err(e) => {
-                        log_event(start, "transport_lost", &[("error", &e.to_string())]);
                         bus = None;
-                        reconnect_at = Instant::now() + backoff;
-                        if let Some(t) = self.transport_lost() {
-                            self.log_transition(start, &t, &mut summary);
-                        }
+                        connection = None;
+                        reconnect_at = Instant::now() + self.lose_transport(&e.to_string(), &mut backoff, &mut summary);
                     }
                 }
             };
             if stopping {
                 let out = self.shutdown();
                 if let Some(t) = out.transition {
-                    self.log_transition(start, &t, &mut summary);
+                    self.log_transition(&t, &mut summary);
                 }
-                self.send(&mut bus, &out.frames, &mut log, &mut summary);
+                // A bus that fails now has nothing more to carry.
+                let _ = self.send(&mut bus, &out.frames, &mut log, &mut summary);
                 summary.ticks = tick;
                 break;
             }
-            // 2. The tick, skipping any periods missed.
-            let woke = Instant::now();
-            let behind = (woke.duration_since(due).as_secs_f64() / period.as_secs_f64()) as u64;
+            // 2. The tick, skipping any periods missed; past the sensor timeout, a stall.
+            let late = Instant::now().saturating_duration_since(due);
+            let behind = (late.as_secs_f64() / period.as_secs_f64()) as u64;
             if behind > 0 {
                 self.count_deadline_misses(behind);
                 summary.deadline_misses += behind;
                 tick += behind;
             }
+            if late > stall_after {
+                let late_ms = format!("{:.1}", late.as_secs_f64() * 1e3);
+                self.events
+                    .event("stall", &[("tick", &tick.to_string()), ("late_ms", &late_ms)]);
+                summary.stalls += 1;
+                if let Some(t) = self.stalled() {
+                    self.log_transition(&t, &mut summary);
+                }
+            }
+            if let Some((since, valid_before)) = connection {
+                if since.elapsed() >= backoff.longest() && self.valid_input_frames > valid_before {
+                    backoff.restart();
+                    connection = None;
+                }
+            }
             let out = self.tick(tick);
             if let Some(t) = out.transition {
-                self.log_transition(start, &t, &mut summary);
+                self.log_transition(&t, &mut summary);
             }
             if out.state == ControllerState::Run {
                 summary.run_ticks += 1;
             }
-            if !self.send(&mut bus, &out.frames, &mut log, &mut summary) {
-                reconnect_at = Instant::now() + backoff;
-                if let Some(t) = self.transport_lost() {
-                    self.log_transition(start, &t, &mut summary);
-                }
+            if let Err(error) = self.send(&mut bus, &out.frames, &mut log, &mut summary) {
+                connection = None;
+                reconnect_at = Instant::now() + self.lose_transport(&error, &mut backoff, &mut summary);
             }
             let sent = Instant::now();
             let due_now = start + period.mul_f64(tick as f64);
@@ -459,13 +507,17 @@ impl ControlLoop {
                 self.count_deadline_misses(1);
                 summary.deadline_misses += 1;
             }
-            compute_ns.push(out.compute_ns);
-            latency_ns.push(sent.duration_since(due_now).as_nanos() as u64);
+            compute_ns.record(out.compute_ns);
+            latency_ns.record(
+                sent.saturating_duration_since(due_now)
+                    .as_nanos()
+                    .min(u128::from(u64::MAX)) as u64,
+            );
             tick += 1;
         }
         if let Some(log) = log.as_mut() {
             if let Err(e) = log.flush() {
-                log_event(start, "log_error", &[("error", &e.to_string())]);
+                self.events.event("log_error", &[("error", &e.to_string())]);
             }
         }
         summary.elapsed_s = start.elapsed().as_secs_f64();
@@ -474,25 +526,43 @@ impl ControlLoop {
         summary.faults = *self.safety.counts();
         summary.frames_received = self.frames_received;
         summary.foreign_frames = self.foreign_frames;
+        summary.foreign_rejected = self.foreign_rejected;
+        summary.unknown_id = self.unknown_id;
         summary.frames_lost = self.decoder.frames_lost();
         summary.encode_errors = self.encode_errors;
-        summary.compute_us = Percentiles::of(&mut compute_ns);
-        summary.send_latency_us = Percentiles::of(&mut latency_ns);
+        summary.compute_us = compute_ns.percentiles();
+        summary.send_latency_us = latency_ns.percentiles();
         let (ticks, misses) = (summary.ticks.to_string(), summary.deadline_misses.to_string());
-        log_event(start, "stop", &[("ticks", &ticks), ("deadline_misses", &misses)]);
+        self.events.flush_suppressed();
+        self.events
+            .event("stop", &[("ticks", &ticks), ("deadline_misses", &misses)]);
         Ok(summary)
     }
 
-    /// Sends `frames` and logs them; false if the transport failed (the bus is dropped).
+    /// The bus failed with `error` (it is dropped): safe at once, and the wait before the
+    /// next open.
+    fn lose_transport(&mut self, error: &str, backoff: &mut Backoff, summary: &mut ControllerSummary) -> Duration {
+        let wait = backoff.next();
+        self.events.event(
+            "transport_lost",
+            &[("error", error), ("retry_ms", &wait.as_millis().to_string())],
+        );
+        if let Some(t) = self.transport_lost() {
+            self.log_transition(&t, summary);
+        }
+        wait
+    }
+
+    /// Sends `frames` and logs them; the error if the transport failed (the bus is dropped).
     fn send(
         &mut self,
         bus: &mut Option<Box<dyn Bus>>,
         frames: &[Frame],
         log: &mut Option<CandumpLog>,
         summary: &mut ControllerSummary,
-    ) -> bool {
+    ) -> Result<(), String> {
         let Some(b) = bus.as_mut() else {
-            return true;
+            return Ok(());
         };
         for frame in frames {
             match b.send(frame) {
@@ -503,20 +573,19 @@ impl ControlLoop {
                     }
                 }
                 Err(BusError::Io { source, .. }) => {
-                    eprintln!("event=transport_lost error=\"{source}\"");
                     *bus = None;
-                    return false;
+                    return Err(source.to_string());
                 }
                 Err(e) => {
                     summary.send_errors += 1;
-                    eprintln!("event=send_error error=\"{e}\"");
+                    self.events.throttled("send_error", &[("error", &e.to_string())]);
                 }
             }
         }
-        true
+        Ok(())
     }
 
-    fn log_transition(&self, start: Instant, t: &Transition, summary: &mut ControllerSummary) {
+    fn log_transition(&self, t: &Transition, summary: &mut ControllerSummary) {
         let record = TransitionRecord {
             tick: t.tick,
             time_s: t.tick as f64 * self.period_s(),
@@ -525,8 +594,7 @@ impl ControlLoop {
             reason: t.reason,
             input: t.input.map(Input::name),
         };
-        log_event(
-            start,
+        self.events.event(
             "state",
             &[
                 ("tick", &t.tick.to_string()),
@@ -537,6 +605,41 @@ impl ControlLoop {
             ],
         );
         summary.transitions.push(record);
+    }
+}
+
+/// The wait before reopening a lost bus: doubles with each loss or failed open, from the first
+/// to the longest wait, until [`Backoff::restart`].
+#[derive(Clone, Copy, Debug)]
+struct Backoff {
+    first: Duration,
+    longest: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    fn new(config: &ReconnectConfig) -> Self {
+        let first = Duration::from_millis(config.initial_backoff_ms);
+        Self {
+            first,
+            longest: Duration::from_millis(config.max_backoff_ms),
+            next: first,
+        }
+    }
+
+    /// The wait now; the one after is twice as long (up to the longest).
+    fn next(&mut self) -> Duration {
+        let wait = self.next;
+        self.next = (wait * 2).min(self.longest);
+        wait
+    }
+
+    fn longest(&self) -> Duration {
+        self.longest
+    }
+
+    fn restart(&mut self) {
+        self.next = self.first;
     }
 }
 
@@ -574,37 +677,15 @@ pub fn receive_until(
     }
 }
 
-/// A structured log line on stderr: `t=1.234 event=state from=run to=safe …`.
-fn log_event(start: Instant, event: &str, fields: &[(&str, &str)]) {
-    let mut line = format!("t={:.3} event={event}", start.elapsed().as_secs_f64());
-    for (k, v) in fields {
-        if v.contains(' ') {
-            line += &format!(" {k}=\"{v}\"");
-        } else {
-            line += &format!(" {k}={v}");
-        }
+/// The monitored input a message is, if it is one.
+fn input_of(kind: MessageKind) -> Option<Input> {
+    match kind {
+        MessageKind::CylinderPosition => Some(Input::Position),
+        MessageKind::LinePressures => Some(Input::Pressures),
+        MessageKind::ShaftSpeed => Some(Input::ShaftSpeed),
+        MessageKind::PositionSetpoint => Some(Input::Setpoint),
+        MessageKind::PumpCommand | MessageKind::ValveCommand | MessageKind::ControllerStatus => None,
     }
-    eprintln!("{line}");
-}
-
-/// The input a decoder fault concerns, from the message (or `Message.signal`) it names.
-fn input_of(fault: &FrameFault) -> Option<Input> {
-    let name = match fault {
-        FrameFault::Crc { message } => message,
-        FrameFault::RepeatedCounter { message, .. } | FrameFault::SkippedCounter { message, .. } => message,
-        FrameFault::OutOfRange { signal, .. } | FrameFault::NotFinite { signal } => signal,
-        FrameFault::UnknownId { .. } | FrameFault::Length { .. } => return None,
-    };
-    let message = name.split('.').next().unwrap_or(name);
-    [
-        (MessageKind::CylinderPosition, Input::Position),
-        (MessageKind::LinePressures, Input::Pressures),
-        (MessageKind::ShaftSpeed, Input::ShaftSpeed),
-        (MessageKind::PositionSetpoint, Input::Setpoint),
-    ]
-    .into_iter()
-    .find(|(kind, _)| kind.name() == message)
-    .map(|(_, input)| input)
 }
 
 /// p50, p99, p99.9 and the largest of a sample [µs].
@@ -620,19 +701,84 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-impl Percentiles {
-    /// The percentiles (nearest rank) of `ns`, in µs; sorts `ns`.
-    pub fn of(ns: &mut [u64]) -> Self {
-        if ns.is_empty() {
-            return Self::default();
-        }
-        ns.sort_unstable();
-        let at = |q: f64| ns[((q * ns.len() as f64).ceil() as usize).clamp(1, ns.len()) - 1] as f64 / 1e3;
+/// A histogram of durations [ns] in a fixed number of buckets: exact below 1024 ns, then 512
+/// buckets per power of two, so a percentile is the lower edge of its bucket, within 0.2% of
+/// the nearest-rank value (the largest is kept exactly).
+#[derive(Clone, Debug)]
+pub struct Histogram {
+    counts: Vec<u64>,
+    total: u64,
+    max: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    /// Sub-buckets per power of two, as a power of two.
+    const SUB_BITS: u32 = 9;
+    const EXACT: u64 = 2 << Self::SUB_BITS;
+
+    /// An empty histogram.
+    pub fn new() -> Self {
         Self {
+            counts: vec![0; Self::bucket(u64::MAX) + 1],
+            total: 0,
+            max: 0,
+        }
+    }
+
+    fn bucket(ns: u64) -> usize {
+        if ns < Self::EXACT {
+            return ns as usize;
+        }
+        let exponent = 63 - ns.leading_zeros();
+        let shift = exponent - Self::SUB_BITS;
+        let sub = (ns >> shift) - (1 << Self::SUB_BITS);
+        (Self::EXACT + u64::from(shift - 1) * (1 << Self::SUB_BITS) + sub) as usize
+    }
+
+    fn lower_edge(bucket: usize) -> u64 {
+        let b = bucket as u64;
+        if b < Self::EXACT {
+            return b;
+        }
+        let per = 1u64 << Self::SUB_BITS;
+        let (shift, sub) = ((b - Self::EXACT) / per + 1, (b - Self::EXACT) % per);
+        (per + sub) << shift
+    }
+
+    /// Counts one sample.
+    pub fn record(&mut self, ns: u64) {
+        self.counts[Self::bucket(ns)] += 1;
+        self.total += 1;
+        self.max = self.max.max(ns);
+    }
+
+    /// The percentiles (nearest rank, to the bucket) in µs; zeros for no sample.
+    pub fn percentiles(&self) -> Percentiles {
+        if self.total == 0 {
+            return Percentiles::default();
+        }
+        let at = |q: f64| {
+            let rank = ((q * self.total as f64).ceil() as u64).clamp(1, self.total);
+            let mut seen = 0;
+            for (bucket, &count) in self.counts.iter().enumerate() {
+                seen += count;
+                if seen >= rank {
+                    return Self::lower_edge(bucket).min(self.max) as f64 / 1e3;
+                }
+            }
+            self.max as f64 / 1e3
+        };
+        Percentiles {
             p50: at(0.5),
             p99: at(0.99),
             p999: at(0.999),
-            max: at(1.0),
+            max: self.max as f64 / 1e3,
         }
     }
 }
@@ -675,14 +821,19 @@ pub struct ControllerSummary {
     pub reason: SafeReason,
     /// Every change of state.
     pub transitions: Vec<TransitionRecord>,
-    /// Rejected frames by class and timeouts.
+    /// Rejected frames of the monitored inputs by class, and their timeouts.
     pub faults: FaultCounts,
     /// Frames received.
     pub frames_received: u64,
     /// Frames sent.
     pub frames_sent: u64,
-    /// Commands and heartbeats of other controllers received.
+    /// Valid frames of messages this controller does not consume: commands and heartbeats of
+    /// another controller (or its own, echoed), set-points without `--reference can`.
     pub foreign_frames: u64,
+    /// Rejected frames of those messages (never counted against an input).
+    pub foreign_rejected: u64,
+    /// Frames of identifiers that are no message of the DBC with the configured node ids.
+    pub unknown_id: u64,
     /// Frames lost before accepted ones, from their alive-counter steps (always 0 with the
     /// default `safety.max_counter_delta` = 1, where such frames are rejected instead).
     pub frames_lost: u64,
@@ -696,6 +847,8 @@ pub struct ControllerSummary {
     pub deadline_misses: u64,
     /// Transport reconnections.
     pub reconnects: u64,
+    /// Ticks that started late by more than the sensor timeout (each re-entered init).
+    pub stalls: u64,
     /// Per-tick compute time [µs].
     pub compute_us: Percentiles,
     /// From each tick's due time to its last frame sent [µs].
@@ -718,8 +871,9 @@ mod tests {
             safety: SafetyConfig {
                 sensor_timeout_periods: 3,
                 fault_limit: 3,
-                recovery_frames: 4,
+                recovery_periods: 4,
                 max_counter_delta: 1,
+                command_timeout_periods: 3,
             },
             reconnect: ReconnectConfig::default(),
             max_current_ma: 1800.0,
@@ -828,6 +982,95 @@ mod tests {
         }
         assert_eq!(l.safety().state(), ControllerState::Safe);
         assert_eq!(l.safety().reason(), SafeReason::FrameFaults);
+    }
+
+    #[test]
+    fn faults_in_frames_the_controller_does_not_consume_are_counted_apart_and_trip_nothing() {
+        let mut l = pd_loop();
+        let (mut plant, mut other) = (Encoder::new(NodeIds::default()), Encoder::new(NodeIds::default()));
+        for tick in 0..5 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            l.tick(tick);
+        }
+        assert_eq!(l.safety().state(), ControllerState::Run);
+        // A second controller (or an echo) on the bus: its commands and heartbeats with bad
+        // CRCs, wrong lengths and repeated counters, three of each between two sensor periods.
+        let foreign = [
+            Message::PumpCommand { pump_current_ma: 5.0 },
+            Message::ValveCommand {
+                valve_a: 0.5,
+                valve_b: 0.5,
+            },
+            Message::Status(Status::default()),
+        ];
+        for tick in 5..15 {
+            for m in &foreign {
+                let f = other.encode(m).unwrap();
+                let mut bad_crc = f;
+                bad_crc.data[0] ^= 0xFF;
+                l.receive(&bad_crc);
+                l.receive(&Frame { len: 6, ..f });
+                l.receive(&f);
+                l.receive(&f);
+            }
+            // A set-point nobody asked for (the reference is a trajectory), corrupted.
+            let mut setpoint = other
+                .encode(&Message::Setpoint {
+                    position_m: 0.2,
+                    velocity_m_per_s: 0.0,
+                })
+                .unwrap();
+            setpoint.data[3] ^= 1;
+            l.receive(&setpoint);
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            assert_eq!(l.tick(tick).state, ControllerState::Run, "tick {tick}");
+        }
+        assert_eq!(*l.safety().counts(), FaultCounts::default(), "nothing against a sensor");
+        assert_eq!((l.foreign_rejected, l.foreign_frames), (10 * (3 * 3 + 1), 10 * 3));
+        // A sensor frame of the wrong length counts against its own message only.
+        for tick in 15..18 {
+            let frames = sensors(&mut plant, 0.1);
+            l.receive(&Frame { len: 7, ..frames[1] });
+            l.receive(&frames[0]);
+            l.receive(&frames[2]);
+            l.tick(tick);
+        }
+        let c = *l.safety().counts();
+        assert_eq!((c.length, l.safety().state()), (3, ControllerState::Safe));
+        assert_eq!(l.safety().reason(), SafeReason::FrameFaults);
+    }
+
+    #[test]
+    fn a_stalled_tick_re_enters_init_and_the_reset_controller_drives_after_a_fresh_span() {
+        let mut l = pd_loop();
+        let mut plant = Encoder::new(NodeIds::default());
+        for tick in 0..5 {
+            sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+            l.tick(tick);
+        }
+        assert_eq!(l.safety().state(), ControllerState::Run);
+        // The process was stopped for 50 periods: the backlog arrives (the last 30 periods
+        // of it lost to a full socket buffer), then the late tick.
+        for k in 0..50 {
+            let frames = sensors(&mut plant, 0.1);
+            if k < 20 {
+                frames.iter().for_each(|f| l.receive(f));
+            }
+        }
+        let t = l.stalled().unwrap();
+        assert_eq!((t.to, t.reason), (ControllerState::Init, SafeReason::ControllerStall));
+        let out = l.tick(55);
+        assert_eq!((out.state, out.command.pump_current_ma), (ControllerState::Init, 0.0));
+        // Fresh frames (the plant's counters went on) span four periods: run again.
+        let states: Vec<ControllerState> = (56..60)
+            .map(|tick| {
+                sensors(&mut plant, 0.1).iter().for_each(|f| l.receive(f));
+                l.tick(tick).state
+            })
+            .collect();
+        use ControllerState::{Init, Run};
+        assert_eq!(states, [Init, Init, Init, Run]);
+        assert_eq!(l.safety().counts().counter, 0, "the decoder restarted with the stall");
     }
 
     /// A controller that returns NaN once it is past `after` updates.
@@ -984,10 +1227,25 @@ mod tests {
     }
 
     #[test]
-    fn percentiles_are_nearest_rank() {
-        let mut ns: Vec<u64> = (1..=1000).map(|k| k * 1000).collect();
-        let p = Percentiles::of(&mut ns);
-        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
-        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
+    fn percentiles_are_nearest_rank_within_the_bucket_width() {
+        let mut h = Histogram::new();
+        for k in 1..=1000u64 {
+            h.record(k * 1000);
+        }
+        let p = h.percentiles();
+        for (got, exact) in [(p.p50, 500.0), (p.p99, 990.0), (p.p999, 999.0)] {
+            assert!(got <= exact && got >= exact * (1.0 - 1.0 / 512.0), "{got} for {exact}");
+        }
+        assert_eq!(p.max, 1000.0, "the largest exactly");
+        // Below 1024 ns every value has its own bucket; every bucket edge maps back to itself.
+        let mut small = Histogram::new();
+        (1..=100).for_each(|ns| small.record(ns));
+        assert_eq!(small.percentiles().p50, 0.05);
+        for ns in [0, 1023, 1024, 1025, 2047, 2048, 123_456_789, u64::MAX / 3, u64::MAX] {
+            let edge = Histogram::lower_edge(Histogram::bucket(ns));
+            assert!(edge <= ns && ns - edge <= ns / 512, "{ns}: edge {edge}");
+            assert_eq!(Histogram::bucket(edge), Histogram::bucket(ns), "{ns}");
+        }
+        assert_eq!(Histogram::new().percentiles(), Percentiles::default());
     }
 }

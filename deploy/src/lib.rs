@@ -12,6 +12,7 @@
 //! - [`candump`]: bus logs in candump format;
 //! - [`safety`]: the state machine init → run → safe(reason) → run of the deployed controller;
 //! - [`config`]: `deploy.toml`, scenario and prior look-ups, the top controller of a leaderboard;
+//! - [`event_log`]: the event lines on stderr, one format, floods throttled;
 //! - [`control_loop`]: the fixed-rate controller loop on a monotonic clock (`valveless-controller`);
 //! - [`plant_loop`]: the real-time hardware-in-the-loop plant (`valveless-plant`);
 //! - [`faults`]: fault injection on the plant's sensor frames.
@@ -20,6 +21,7 @@ pub mod bus;
 pub mod candump;
 pub mod config;
 pub mod control_loop;
+pub mod event_log;
 pub mod faults;
 pub mod frame;
 pub mod messages;

@@ -14,6 +14,15 @@
 //! the fault injector ([`crate::faults`]). Heartbeats are decoded and every change of the
 //! controller's state is recorded.
 //!
+//! **Pump-driver watchdog.** As a real pump driver does, the plant watches the PumpCommand
+//! with the rule the controller applies to its sensors ([`Monitor`]): after
+//! `safety.command_timeout_periods` periods without a valid one (or `safety.fault_limit`
+//! rejected in a row) it applies its own safe state, 0 mA and the `[safe_state]` valve
+//! openings, and records `safe(command_timeout)` (or `safe(command_faults)`); it follows the
+//! commands again once valid ones span `safety.recovery_periods` periods. A killed or stopped
+//! controller thus leaves the pump at zero displacement within the timeout, not at its last
+//! command.
+//!
 //! **End** at `--duration` (default: the episode's), on SIGINT/SIGTERM, or when no heartbeat in
 //! run arrived within the wait: the summary holds the tracking metrics computed as the
 //! benchmark computes them ([`valveless_bench::metrics::compute`] on a
@@ -21,11 +30,13 @@
 //! the heartbeat's changes, the frames seen and rejected, and the faults injected.
 
 use crate::candump::CandumpLog;
+use crate::config::SafeState;
 use crate::control_loop::receive_until;
+use crate::event_log::EventLog;
 use crate::faults::{FaultCounts as InjectedFaults, FaultInjector, FaultSpec};
 use crate::frame::{Bus, Frame};
-use crate::messages::{ControllerState, Decoder, Encoder, Message, NodeIds, SafeReason, Status};
-use crate::safety::Rejection;
+use crate::messages::{ControllerState, Decoder, Encoder, Message, MessageKind, NodeIds, SafeReason, Status};
+use crate::safety::{Monitor, Rejection, SafetyConfig};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,8 +66,11 @@ pub struct PlantSettings {
     pub wait_s: f64,
     /// Faults to inject on the sensor frames (and set-points).
     pub faults: FaultSpec,
-    /// The largest alive-counter step accepted on received frames (`safety.max_counter_delta`).
-    pub max_counter_delta: u8,
+    /// The safety thresholds: the alive-counter step accepted on received frames and the
+    /// watchdog's timeout, fault limit and recovery (module docs).
+    pub safety: SafetyConfig,
+    /// The valve openings of the watchdog's safe state.
+    pub safe_state: SafeState,
     /// Also play the supervisor: send the scenario's reference as PositionSetpoint frames
     /// with each period's sensor frames (for a controller run with `--reference can`).
     pub setpoints: bool,
@@ -73,6 +87,104 @@ pub struct HeartbeatRecord {
     pub state: ControllerState,
     /// The reason it reported.
     pub reason: SafeReason,
+}
+
+/// Whether the pump driver follows the controller's commands.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriverState {
+    /// Applying the latest command.
+    #[default]
+    Follow,
+    /// Applying its own safe state: 0 mA, the configured valve openings.
+    Safe,
+}
+
+/// Why the pump driver is (or last was) in its safe state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriverReason {
+    /// Never safe.
+    #[default]
+    None,
+    /// No valid PumpCommand for `safety.command_timeout_periods` periods.
+    CommandTimeout,
+    /// `safety.fault_limit` rejected PumpCommands in a row.
+    CommandFaults,
+}
+
+impl DriverState {
+    /// The name in logs and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            DriverState::Follow => "follow",
+            DriverState::Safe => "safe",
+        }
+    }
+}
+
+impl DriverReason {
+    /// The name in logs and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            DriverReason::None => "none",
+            DriverReason::CommandTimeout => "command_timeout",
+            DriverReason::CommandFaults => "command_faults",
+        }
+    }
+}
+
+/// One change of the pump driver's state.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct DriverRecord {
+    /// Wall time since the plant started [s].
+    pub wall_s: f64,
+    /// Episode time [s].
+    pub plant_time_s: f64,
+    /// The new state.
+    pub state: DriverState,
+    /// Why (`none` when it follows again).
+    pub reason: DriverReason,
+}
+
+/// The pump driver's command watchdog (module docs).
+#[derive(Clone, Debug)]
+struct CommandWatchdog {
+    config: SafetyConfig,
+    monitor: Monitor,
+    state: DriverState,
+    reason: DriverReason,
+}
+
+impl CommandWatchdog {
+    fn new(config: SafetyConfig) -> Self {
+        Self {
+            config,
+            monitor: Monitor::default(),
+            state: DriverState::Follow,
+            reason: DriverReason::None,
+        }
+    }
+
+    /// Evaluates plant period `period` with the commands since the last; the new state and
+    /// reason if it changed.
+    fn tick(&mut self, period: u64) -> Option<(DriverState, DriverReason)> {
+        let c = &self.config;
+        let t = self.monitor.tick(period, c.command_timeout_periods, c.fault_limit);
+        let (state, reason) = match self.state {
+            DriverState::Follow if t.faulted => (DriverState::Safe, DriverReason::CommandFaults),
+            DriverState::Follow if t.stale => (DriverState::Safe, DriverReason::CommandTimeout),
+            DriverState::Safe if self.monitor.recovered(period, c.recovery_periods) => {
+                (DriverState::Follow, DriverReason::None)
+            }
+            _ => return None,
+        };
+        if state == DriverState::Safe {
+            self.monitor.break_run();
+        }
+        (self.state, self.reason) = (state, reason);
+        Some((state, reason))
+    }
 }
 
 /// Frames the plant received.
@@ -129,8 +241,19 @@ pub struct PlantSummary {
     pub heartbeat: Vec<HeartbeatRecord>,
     /// The last heartbeat.
     pub last_status: Option<Status>,
-    /// The command held at the end.
+    /// The last command received.
     pub last_command: Command,
+    /// The command the pump driver applied in the last period (the watchdog's safe state
+    /// when it had taken over).
+    pub applied_command: Command,
+    /// The pump driver's state at the end.
+    pub driver_state: DriverState,
+    /// Why it is (or last was) safe.
+    pub driver_reason: DriverReason,
+    /// Every change of the pump driver's state.
+    pub driver: Vec<DriverRecord>,
+    /// Periods stepped under the watchdog's safe state.
+    pub driver_safe_periods: u64,
     /// Wall time at which the sensor frames stalled [s].
     pub stall_wall_s: Option<f64>,
     /// Heartbeats in init or safe whose tick's pump command was not 0 mA (the controller sends
@@ -158,8 +281,11 @@ pub struct PlantLoop {
     trace: Trace,
     command: Command,
     new_pump_command: bool,
+    watchdog: CommandWatchdog,
+    applied: Command,
     summary: PlantSummary,
     observation: Observation,
+    events: EventLog,
 }
 
 impl PlantLoop {
@@ -182,8 +308,11 @@ impl PlantLoop {
         Self {
             injector: FaultInjector::new(settings.faults, settings.seed),
             encoder: Encoder::new(settings.nodes),
-            decoder: Decoder::new(settings.nodes).with_max_counter_delta(settings.max_counter_delta),
+            decoder: Decoder::new(settings.nodes).with_max_counter_delta(settings.safety.max_counter_delta),
+            watchdog: CommandWatchdog::new(settings.safety),
+            applied: Command::default(),
             observation: *env.observation(),
+            events: EventLog::new(Instant::now()),
             settings,
             env,
             trace,
@@ -203,6 +332,7 @@ impl PlantLoop {
         match self.decoder.decode(frame) {
             Ok(Message::PumpCommand { pump_current_ma }) => {
                 f.pump_commands += 1;
+                self.watchdog.monitor.valid();
                 self.command.pump_current_ma = pump_current_ma;
                 self.new_pump_command = true;
             }
@@ -223,10 +353,9 @@ impl PlantLoop {
                         state: status.state,
                         reason: status.reason,
                     });
-                    eprintln!(
-                        "t={wall_s:.3} event=heartbeat state={} reason={}",
-                        status.state.name(),
-                        status.reason.name()
+                    self.events.event(
+                        "heartbeat",
+                        &[("state", status.state.name()), ("reason", status.reason.name())],
                     );
                 }
                 if status.state != ControllerState::Run && self.command.pump_current_ma != 0.0 {
@@ -236,13 +365,18 @@ impl PlantLoop {
                 return status.state == ControllerState::Run;
             }
             Ok(_) => {}
-            Err(fault) => match Rejection::of(&fault) {
-                Rejection::Crc => f.crc_rejected += 1,
-                Rejection::Counter => f.counter_rejected += 1,
-                Rejection::Range => f.range_rejected += 1,
-                Rejection::Length => f.length_rejected += 1,
-                Rejection::UnknownId => f.unknown_id += 1,
-            },
+            Err(fault) => {
+                match Rejection::of(&fault) {
+                    Rejection::Crc => f.crc_rejected += 1,
+                    Rejection::Counter => f.counter_rejected += 1,
+                    Rejection::Range => f.range_rejected += 1,
+                    Rejection::Length => f.length_rejected += 1,
+                    Rejection::UnknownId => f.unknown_id += 1,
+                }
+                if fault.message() == Some(MessageKind::PumpCommand) {
+                    self.watchdog.monitor.rejected();
+                }
+            }
         }
         false
     }
@@ -272,21 +406,51 @@ impl PlantLoop {
         .filter_map(|message| match self.encoder.encode(message) {
             Ok(frame) => Some(frame),
             Err(e) => {
-                eprintln!("event=encode_error error=\"{e}\"");
+                self.events.throttled("encode_error", &[("error", &e.to_string())]);
                 None
             }
         })
         .collect()
     }
 
-    /// Steps one period with the held command; `false` once the run is over.
-    fn step(&mut self) -> bool {
+    /// Steps one period with the held command, or the watchdog's safe state; `false` once
+    /// the run is over.
+    fn step(&mut self, wall_s: f64) -> bool {
         if !self.new_pump_command {
             self.summary.held_periods += 1;
         }
         self.new_pump_command = false;
         let before = self.observation;
-        match self.env.step(&self.command) {
+        let plant_time_s = before.period as f64 * self.env.period_s();
+        if let Some((state, reason)) = self.watchdog.tick(before.period as u64) {
+            self.summary.driver.push(DriverRecord {
+                wall_s,
+                plant_time_s,
+                state,
+                reason,
+            });
+            self.events.event(
+                "driver",
+                &[
+                    ("state", state.name()),
+                    ("reason", reason.name()),
+                    ("plant_time_s", &format!("{plant_time_s:.3}")),
+                ],
+            );
+        }
+        self.applied = match self.watchdog.state {
+            DriverState::Follow => self.command,
+            DriverState::Safe => {
+                self.summary.driver_safe_periods += 1;
+                let safe = self.settings.safe_state;
+                Command {
+                    pump_current_ma: 0.0,
+                    valve_a: safe.valve_a,
+                    valve_b: safe.valve_b,
+                }
+            }
+        };
+        match self.env.step(&self.applied) {
             Ok(step) => {
                 self.trace.record(&step);
                 self.observation = step.observation;
@@ -307,31 +471,34 @@ impl PlantLoop {
             .duration_s
             .map_or(self.env.periods(), |d| (d / self.env.period_s()).round() as usize);
         let began = Instant::now();
+        self.events = EventLog::new(began);
         let wall = |at: Instant| at.duration_since(began).as_secs_f64();
-        let wait_until = began + Duration::from_secs_f64(self.settings.wait_s);
+        // A wait past what the clock can hold is a wait without end.
+        let wait_until = Duration::try_from_secs_f64(self.settings.wait_s)
+            .ok()
+            .and_then(|wait| began.checked_add(wait));
         let mut queue: VecDeque<(Instant, Frame)> = VecDeque::new();
         // Before the start: ticks on the plant's own grid; after: t₀ + k·T.
         let mut t0: Option<Instant> = None;
         let mut k: usize = 0;
         let mut next = began;
-        eprintln!(
-            "t=0.000 event=start scenario={} seed={} rate_hz={} bus={}",
-            self.settings.scenario,
-            self.settings.seed,
-            self.summary.rate_hz,
-            bus.describe()
+        self.events.event(
+            "start",
+            &[
+                ("scenario", &self.settings.scenario),
+                ("seed", &self.settings.seed.to_string()),
+                ("rate_hz", &self.summary.rate_hz.to_string()),
+                ("bus", &bus.describe()),
+            ],
         );
         loop {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
             let now = Instant::now();
-            if t0.is_none() && now >= wait_until {
-                eprintln!(
-                    "t={:.3} event=no_controller waited_s={}",
-                    wall(now),
-                    self.settings.wait_s
-                );
+            if t0.is_none() && wait_until.is_some_and(|w| now >= w) {
+                self.events
+                    .event("no_controller", &[("waited_s", &self.settings.wait_s.to_string())]);
                 break;
             }
             // Frames due out.
@@ -343,7 +510,7 @@ impl PlantLoop {
                 match t0 {
                     None => next += period,
                     Some(t0) => {
-                        if k >= periods || !self.step() {
+                        if k >= periods || !self.step(wall(now)) {
                             break;
                         }
                         k += 1;
@@ -357,7 +524,7 @@ impl PlantLoop {
                 let time_s = self.observation.period as f64 * self.env.period_s();
                 if self.settings.faults.stalled(time_s) && t0.is_some() && self.summary.stall_wall_s.is_none() {
                     self.summary.stall_wall_s = Some(wall(now));
-                    eprintln!("t={:.3} event=stall plant_time_s={time_s:.3}", wall(now));
+                    self.events.event("stall", &[("plant_time_s", &format!("{time_s:.3}"))]);
                 }
                 for frame in self.sensor_frames() {
                     // Faults act on the episode's frames, not on the wait before it.
@@ -390,7 +557,7 @@ impl PlantLoop {
                         next = start;
                         self.summary.started = true;
                         self.summary.start_wall_s = Some(wall(start));
-                        eprintln!("t={:.3} event=episode_start", wall(start));
+                        self.events.event("episode_start", &[]);
                     }
                 }),
                 // In the episode, receive up to the next step, never past it, in slices that
@@ -403,15 +570,14 @@ impl PlantLoop {
             };
             if let Err(e) = received {
                 self.summary.frames.bus_errors += 1;
-                if self.summary.frames.bus_errors <= 3 {
-                    eprintln!("t={:.3} event=bus_error error=\"{e}\"", wall(Instant::now()));
-                }
+                self.events.throttled("bus_error", &[("error", &e.to_string())]);
                 std::thread::sleep(Duration::from_millis(1).min(until.saturating_duration_since(Instant::now())));
             }
         }
         if let Some(log) = log.as_mut() {
             let _ = log.flush();
         }
+        self.events.flush_suppressed();
         self.finish()
     }
 
@@ -425,9 +591,7 @@ impl PlantLoop {
             }
             Err(e) => {
                 self.summary.frames.bus_errors += 1;
-                if self.summary.frames.bus_errors <= 3 {
-                    eprintln!("event=bus_error error=\"{e}\"");
-                }
+                self.events.throttled("bus_error", &[("error", &e.to_string())]);
             }
         }
     }
@@ -449,6 +613,8 @@ impl PlantLoop {
         self.summary.rms_error_m = metrics.rms_error_m;
         self.summary.metrics = metrics;
         self.summary.last_command = self.command;
+        self.summary.applied_command = self.applied;
+        (self.summary.driver_state, self.summary.driver_reason) = (self.watchdog.state, self.watchdog.reason);
         self.summary.injected = *self.injector.counts();
         self.summary
     }

@@ -532,7 +532,11 @@ fn an_unknown_identifier_or_a_wrong_length_is_rejected() {
     for len in [0, 7] {
         assert_eq!(
             decoder.decode(&Frame { len, ..frame }),
-            Err(FrameFault::Length { id: frame.id, len })
+            Err(FrameFault::Length {
+                message: "PumpCommand",
+                id: frame.id,
+                len
+            })
         );
     }
     assert!(decoder.decode(&frame).is_ok());
@@ -602,12 +606,56 @@ fn a_repeated_or_skipped_counter_is_rejected_and_the_next_frame_in_sequence_acce
         decoder.decode(&fourth),
         Ok(Message::PumpCommand { pump_current_ma: 4.0 })
     );
-    // A frame whose CRC failed does not count as the last one.
+    // A frame whose CRC failed does not count as the last one: the same frame intact passes.
     let mut corrupted = pump_frame(&mut encoder, 5.0);
     let fifth = corrupted;
     corrupted.data[3] ^= 0x40;
     assert!(matches!(decoder.decode(&corrupted), Err(FrameFault::Crc { .. })));
     assert!(decoder.decode(&fifth).is_ok());
+}
+
+#[test]
+fn after_a_crc_or_length_reject_the_next_frame_may_step_one_further_without_a_fault() {
+    // The rejected frame took its step: a corrupted frame costs one rejection, not two, and
+    // is not counted lost.
+    let mut encoder = Encoder::new(NodeIds::default());
+    let mut decoder = Decoder::new(NodeIds::default());
+    let frames: Vec<Frame> = (0..12).map(|i| pump_frame(&mut encoder, f64::from(i))).collect();
+    assert!(decoder.decode(&frames[0]).is_ok());
+    let mut corrupted = frames[1];
+    corrupted.data[4] ^= 0x08;
+    assert!(matches!(decoder.decode(&corrupted), Err(FrameFault::Crc { .. })));
+    assert!(decoder.decode(&frames[2]).is_ok(), "a step of 2 after one CRC reject");
+    // Two in a row (one bad CRC, one cut short): a step of 3.
+    assert!(matches!(decoder.decode(&corrupted), Err(FrameFault::Crc { .. })));
+    assert!(matches!(
+        decoder.decode(&Frame { len: 5, ..frames[4] }),
+        Err(FrameFault::Length { .. })
+    ));
+    assert!(decoder.decode(&frames[5]).is_ok(), "a step of 3 after two");
+    assert_eq!(decoder.frames_lost(), 0);
+    // The allowance is used up by the accepted frame: a later lost frame is a fault again.
+    assert!(matches!(
+        decoder.decode(&frames[7]),
+        Err(FrameFault::SkippedCounter { .. })
+    ));
+    // A reject allows one step more, not a repeat nor a step back.
+    assert!(matches!(decoder.decode(&corrupted), Err(FrameFault::Crc { .. })));
+    assert!(matches!(
+        decoder.decode(&frames[7]),
+        Err(FrameFault::RepeatedCounter { .. })
+    ));
+    assert!(matches!(decoder.decode(&corrupted), Err(FrameFault::Crc { .. })));
+    assert!(matches!(
+        decoder.decode(&frames[6]),
+        Err(FrameFault::SkippedCounter { .. })
+    ));
+    // With a tolerance of 2, one reject and one loss before a frame: a step of 3, one lost.
+    let mut tolerant = Decoder::new(NodeIds::default()).with_max_counter_delta(2);
+    assert!(tolerant.decode(&frames[0]).is_ok());
+    assert!(tolerant.decode(&corrupted).is_err());
+    assert!(tolerant.decode(&frames[3]).is_ok());
+    assert_eq!(tolerant.frames_lost(), 1);
 }
 
 #[test]
@@ -701,7 +749,7 @@ fn a_raw_value_outside_the_limits_is_out_of_range_on_decode() {
         id: MessageKind::ControllerStatus.spec().id(&nodes),
         ..pump
     };
-    // state = 3 (bits 12–13) and safe_reason = 6 (bits 14–16)
+    // state = 3 (bits 12–13) and safe_reason = 7 (bits 14–16)
     let frame = with_payload(status, 0xFF40, [0x30, 0, 0, 0, 0, 0, 0]);
     assert_eq!(
         decoder.decode(&frame),
@@ -710,12 +758,12 @@ fn a_raw_value_outside_the_limits_is_out_of_range_on_decode() {
             value: 3.0
         })
     );
-    let frame = with_payload(status, 0xFF40, [0x81, 0x01, 0, 0, 0, 0, 0]);
+    let frame = with_payload(status, 0xFF40, [0xC1, 0x01, 0, 0, 0, 0, 0]);
     assert_eq!(
         decoder.decode(&frame),
         Err(FrameFault::OutOfRange {
             signal: "ControllerStatus.safe_reason",
-            value: 6.0
+            value: 7.0
         })
     );
     let valves = Frame {
@@ -820,7 +868,14 @@ fn out_of_range_and_non_finite_values_are_refused_not_clamped_and_do_not_advance
 fn fault_messages_name_the_message_the_signal_and_the_value() {
     let shown = [
         (FrameFault::UnknownId { id: 0x18FEF100 }, "18FEF100"),
-        (FrameFault::Length { id: 0x0CFF1080, len: 7 }, "length 7"),
+        (
+            FrameFault::Length {
+                message: "PumpCommand",
+                id: 0x0CFF1080,
+                len: 7,
+            },
+            "PumpCommand (frame id 0CFF1080): data length 7",
+        ),
         (FrameFault::Crc { message: "PumpCommand" }, "PumpCommand: CRC"),
         (
             FrameFault::RepeatedCounter {

@@ -312,8 +312,8 @@ fn a_supervisor_on_the_bus_sets_the_reference_and_the_step_tracks_as_in_the_benc
 
 #[test]
 fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
-    // Sparse corruption: every corrupted frame fails its CRC (and the next of its message then
-    // skips a counter); the loop runs on.
+    // Sparse corruption: every corrupted frame fails its CRC, and only it: the next frame of its
+    // message may step its counter past the rejected one; the loop runs on.
     let (plant_bus, controller_bus) = buses();
     let p = plant(&plant_bus, 5.0, "corrupt=0.02", &[]);
     // The controller outlives the plant, so it sees every frame the plant sent.
@@ -323,19 +323,21 @@ fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
     let f = &c["faults"];
     assert!(corrupted > 5, "{corrupted}");
     assert_eq!(f["crc"].as_u64(), Some(corrupted), "each corrupted frame fails its CRC");
-    let counter = f["counter"].as_u64().unwrap();
-    assert!(
-        counter <= corrupted && counter + 3 >= corrupted,
-        "{counter} counter faults"
-    );
+    assert_eq!(f["counter"], 0, "a corrupted frame costs one rejection, not two");
+    assert_eq!(c["frames_lost"], 0, "and is not counted lost");
     let heard = p["last_status"]["crc_faults"].as_u64().unwrap();
     assert!(heard > 0 && heard <= corrupted, "the heartbeat counts them: {heard}");
     assert_eq!(transitions(&c)[0], ("run".to_string(), "none".to_string()));
 
-    // Persistent corruption: three rejections of one message in a row send it safe.
+    // Persistent corruption: F rejections of one message in a row send it safe. With the
+    // default F = T = 3 they coincide with the timeout (one frame per period) and a frame's
+    // jitter decides which names the trip; F = 2 trips a period before the timeout.
+    let dir = scratch("corrupted");
+    let config = dir.join("deploy.toml");
+    std::fs::write(&config, "[safety]\nfault_limit = 2\n").unwrap();
     let (plant_bus, controller_bus) = buses();
     let p = plant(&plant_bus, 4.0, "corrupt=0.6", &[]);
-    let c = controller(&controller_bus, 3.0, &[]);
+    let c = controller(&controller_bus, 3.0, &["--config", config.to_str().unwrap()]);
     let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
     let t = transitions(&c);
     assert_eq!(&t[..2], pair(&[("run", "none"), ("safe", "frame_faults")]), "{t:?}");
@@ -345,6 +347,7 @@ fn corrupted_frames_are_rejected_counted_and_trip_safe_when_they_persist() {
         heartbeat(&p)
     );
     assert_eq!(p["nonzero_pump_outside_run"], 0);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -506,4 +509,347 @@ fn over_slcan_on_a_pty_pair_the_step_tracks_within_10_percent_of_the_benchmark()
         "a clean line: {f}"
     );
     assert_eq!(c["malformed_input"], 0);
+}
+
+/// Runs `binary` with `args` to its end (at most 20 s): exit code and stderr.
+fn refused(binary: &str, args: &[&str]) -> (Option<i32>, String) {
+    let child = spawn(binary, args);
+    let started = Instant::now();
+    let mut child = child;
+    while child.try_wait().unwrap().is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "{binary} {args:?} did not end"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn durations_past_their_bounds_and_the_memory_bus_are_refused_with_exit_2_not_a_panic() {
+    let (plant_bus, controller_bus) = buses();
+    let base = [
+        "--controller",
+        "pd",
+        "--reference",
+        "scenario:step",
+        "--bus",
+        &controller_bus,
+    ];
+    for duration in ["1e300", "1e19", "inf", "0", "-3"] {
+        let flag = format!("--duration={duration}");
+        let (code, stderr) = refused(CONTROLLER, &[&base[..], &[&flag]].concat());
+        assert_eq!(code, Some(2), "--duration {duration}: {stderr}");
+        assert!(
+            stderr.contains("must be a positive number of seconds up to 31536000 (a year"),
+            "{stderr}"
+        );
+    }
+    let plant_base = ["--scenario", "step", "--bus", &plant_bus];
+    for (flag, value, bound) in [
+        ("--wait-s", "1e300", "up to 86400 (a day)"),
+        ("--wait-s", "1e19", "up to 86400 (a day)"),
+        ("--duration", "1e19", "up to 3600 (an hour"),
+    ] {
+        let (code, stderr) = refused(PLANT, &[&plant_base[..], &[flag, value]].concat());
+        assert_eq!(code, Some(2), "{flag} {value}: {stderr}");
+        assert!(
+            stderr.contains(&format!("{flag} {value}: must be")) && stderr.contains(bound),
+            "{stderr}"
+        );
+    }
+    let (code, stderr) = refused(
+        CONTROLLER,
+        &[
+            "--controller",
+            "pd",
+            "--reference",
+            "scenario:step",
+            "--bus",
+            "memory:x",
+        ],
+    );
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("this process has no peer on it"), "{stderr}");
+    let (code, stderr) = refused(PLANT, &["--scenario", "step", "--bus", "memory"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("this process has no peer on it"), "{stderr}");
+    // A safety setting that would switch the timeout off.
+    let dir = scratch("bounds");
+    let config = dir.join("deploy.toml");
+    std::fs::write(&config, "[safety]\nsensor_timeout_periods = 100000\n").unwrap();
+    let (code, stderr) = refused(
+        CONTROLLER,
+        &[&base[..], &["--config", config.to_str().unwrap()]].concat(),
+    );
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("safety.sensor_timeout_periods = 100000: must be 1…50 periods"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Sends `signal` (e.g. `-STOP`) to `child`.
+fn signal(child: &Child, signal: &str) {
+    let status = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+/// (state, reason) of each change of the plant's pump driver.
+fn driver(plant: &Value) -> Vec<(String, String)> {
+    with_reasons(plant, "driver", "state")
+}
+
+#[test]
+fn a_killed_controller_leaves_the_pump_driver_in_its_own_safe_state_within_the_timeout() {
+    let dir = scratch("killed-controller");
+    let config = dir.join("deploy.toml");
+    std::fs::write(&config, "[safe_state]\nvalve_a = 0.3\nvalve_b = 0.1\n").unwrap();
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 5.0, "", &["--config", config.to_str().unwrap()]);
+    let mut c = controller(&controller_bus, 30.0, &[]);
+    let spawned = Instant::now();
+    std::thread::sleep(Duration::from_millis(2500));
+    c.kill().unwrap();
+    let killed_s = spawned.elapsed().as_secs_f64();
+    c.wait().unwrap();
+    let p = summary(p, Duration::from_secs(30));
+    assert_eq!(driver(&p), pair(&[("safe", "command_timeout")]), "{}", p["driver"]);
+    assert_eq!(
+        (p["driver_state"].as_str(), p["driver_reason"].as_str()),
+        (Some("safe"), Some("command_timeout"))
+    );
+    // The plant started about when the controller did; the driver took over within the three
+    // periods of the timeout and the one it is checked in (plus the test's own timing).
+    let safe_wall = p["driver"][0]["wall_s"].as_f64().unwrap();
+    let after = safe_wall - killed_s;
+    println!("pump driver safe {:.1} ms after the kill", after * 1e3);
+    assert!(after > 0.0 && after < 4.0 * PERIOD_S + 0.1, "{after} s");
+    // It holds 0 mA and its own valve openings to the end, whatever the last command said.
+    let applied = &p["applied_command"];
+    assert_eq!(applied["pump_current_ma"], 0.0);
+    assert_eq!(
+        (applied["valve_a"].as_f64(), applied["valve_b"].as_f64()),
+        (Some(0.3), Some(0.1))
+    );
+    assert!(
+        p["driver_safe_periods"].as_u64().unwrap() > 50,
+        "{}",
+        p["driver_safe_periods"]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_stopped_controller_re_enters_through_init_and_the_driver_follows_again_after_a_valid_run() {
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 6.0, "", &[]);
+    let c = controller(&controller_bus, 5.0, &[]);
+    std::thread::sleep(Duration::from_millis(2000));
+    signal(&c, "-STOP");
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(&c, "-CONT");
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let t = transitions(&c);
+    assert_eq!(
+        &t[..3],
+        pair(&[("run", "none"), ("init", "controller_stall"), ("run", "none")]),
+        "{t:?}"
+    );
+    assert_eq!(c["stalls"], 1);
+    assert!(c["deadline_misses"].as_u64().unwrap() >= 40, "{}", c["deadline_misses"]);
+    // Back in run only after fresh frames spanned ten periods, the controller reset.
+    let (stalled, back) = (
+        c["transitions"][1]["tick"].as_u64().unwrap(),
+        c["transitions"][2]["tick"].as_u64().unwrap(),
+    );
+    assert!(back >= stalled + 9, "stall at tick {stalled}, run at {back}");
+    assert!(
+        heartbeat(&p).contains(&("init".into(), "controller_stall".into())),
+        "{:?}",
+        heartbeat(&p)
+    );
+    // The pump driver saw no command for the stop: its own safe state, then the controller's
+    // commands again after ten periods of them.
+    assert_eq!(
+        &driver(&p)[..2],
+        pair(&[("safe", "command_timeout"), ("follow", "none")]),
+        "{}",
+        p["driver"]
+    );
+    let (safe, follow) = (&p["driver"][0], &p["driver"][1]);
+    let held_s = follow["plant_time_s"].as_f64().unwrap() - safe["plant_time_s"].as_f64().unwrap();
+    assert!(
+        (0.9..1.6).contains(&held_s),
+        "the driver held its safe state {held_s} s"
+    );
+    assert_eq!(p["nonzero_pump_outside_run"], 0);
+}
+
+#[test]
+fn a_backlog_flushed_by_a_stopped_plant_does_not_meet_the_recovery_span() {
+    let (plant_bus, controller_bus) = buses();
+    let p = plant(&plant_bus, 6.0, "", &[]);
+    let c = controller(&controller_bus, 5.0, &[]);
+    std::thread::sleep(Duration::from_millis(2000));
+    signal(&p, "-STOP");
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(&p, "-CONT");
+    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let t = transitions(&c);
+    assert_eq!(
+        &t[..3],
+        pair(&[("run", "none"), ("safe", "sensor_timeout"), ("run", "none")]),
+        "{t:?}"
+    );
+    assert!(
+        p["late_periods"].as_u64().unwrap() > 10,
+        "the plant flushed its missed periods"
+    );
+    // The frames stopped three periods before the trip and came back, about 1 s after they
+    // stopped, as a burst of some 50 periods at once: run again only ten periods after that.
+    let (safe, back) = (
+        c["transitions"][1]["time_s"].as_f64().unwrap(),
+        c["transitions"][2]["time_s"].as_f64().unwrap(),
+    );
+    let resumed = safe - 3.0 * PERIOD_S + 1.0;
+    println!("safe at {safe:.3} s, run again at {back:.3} s");
+    assert!(
+        back - resumed >= 8.0 * PERIOD_S,
+        "run {:.0} ms after the burst",
+        (back - resumed) * 1e3
+    );
+    assert!(
+        back - resumed < 0.5,
+        "run {:.0} ms after the burst",
+        (back - resumed) * 1e3
+    );
+}
+
+#[test]
+fn every_log_line_has_a_time_and_a_flood_of_malformed_datagrams_is_throttled() {
+    // The test binds the plant's address and sends the controller 1000 datagrams that are no
+    // cannelloni packets within about a second.
+    let plant_socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let plant_addr = plant_socket.local_addr().unwrap();
+    let controller_port = free_port();
+    let bus = format!("udp:127.0.0.1:{controller_port}={plant_addr}");
+    let c = spawn(
+        CONTROLLER,
+        &[
+            "--controller",
+            "pd",
+            "--reference",
+            "scenario:step",
+            "--bus",
+            &bus,
+            "--duration",
+            "2.5",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    for k in 0..1000u32 {
+        plant_socket
+            .send_to(&[9, 9, k as u8], ("127.0.0.1", controller_port))
+            .unwrap();
+        if k % 10 == 0 {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    let out = c.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for line in stderr.lines() {
+        let mut words = line.split(' ');
+        let (t, event) = (words.next().unwrap_or(""), words.next().unwrap_or(""));
+        assert!(
+            t.strip_prefix("t=").is_some_and(|v| v.parse::<f64>().is_ok()) && event.starts_with("event="),
+            "{line}"
+        );
+    }
+    let malformed: Vec<&str> = stderr.lines().filter(|l| l.contains("event=malformed_input")).collect();
+    assert!(
+        (2..=5).contains(&malformed.len()),
+        "{} lines:\n{}",
+        malformed.len(),
+        malformed.join("\n")
+    );
+    let suppressed: u64 = malformed
+        .iter()
+        .filter_map(|l| l.split("suppressed=").nth(1))
+        .map(|n| n.trim().parse::<u64>().unwrap())
+        .sum();
+    // The text summary: snake_case states, the malformed count (loopback may drop a few
+    // datagrams if the controller is descheduled).
+    assert!(stdout.contains("state=safe reason=shutdown"), "{stdout}");
+    let counted: u64 = stdout
+        .split("malformed_input=")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!((900..=1000).contains(&counted), "{counted} malformed datagrams counted");
+    let written = malformed.iter().filter(|l| l.contains("reason=")).count() as u64;
+    assert_eq!(written + suppressed, counted, "every datagram written or counted");
+}
+
+#[test]
+fn an_slcan_device_that_opens_but_takes_no_data_is_retried_ever_more_slowly() {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    // A pty whose other end never reads, its buffer filled first: every open succeeds, and
+    // every connection fails once the controller's queue is full.
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let mut settings = nix::sys::termios::tcgetattr(&pty.slave).unwrap();
+    nix::sys::termios::cfmakeraw(&mut settings);
+    nix::sys::termios::tcsetattr(&pty.slave, nix::sys::termios::SetArg::TCSANOW, &settings).unwrap();
+    let path = nix::unistd::ttyname(&pty.slave).unwrap();
+    let mut filler = std::fs::OpenOptions::new()
+        .write(true)
+        .custom_flags(nix::fcntl::OFlag::O_NONBLOCK.bits())
+        .open(&path)
+        .unwrap();
+    while filler.write(&[b'\r'; 4096]).is_ok_and(|n| n > 0) {}
+    let bus = format!("slcan:{}", path.display());
+    let c = spawn(
+        CONTROLLER,
+        &[
+            "--controller",
+            "pd",
+            "--reference",
+            "scenario:step",
+            "--bus",
+            &bus,
+            "--rate-hz",
+            "200",
+            "--duration",
+            "5",
+            "--json",
+        ],
+    );
+    let out = c.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let waits: Vec<u64> = stderr
+        .lines()
+        .filter(|l| l.contains("event=transport_lost"))
+        .filter_map(|l| l.split("retry_ms=").nth(1))
+        .map(|ms| ms.split(' ').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(waits.len() >= 4, "{stderr}");
+    assert_eq!(&waits[..4], [100, 200, 400, 800], "the wait doubles: {waits:?}");
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let reconnects = s["reconnects"].as_u64().unwrap();
+    assert!(
+        reconnects + 1 >= waits.len() as u64 && reconnects >= 3,
+        "{reconnects} reconnects"
+    );
+    drop(pty);
 }

@@ -15,9 +15,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
+use std::time::Instant;
 use valveless_deploy::candump::CandumpLog;
-use valveless_deploy::config::{DeployConfig, resolve_scenario, top_of_leaderboard};
+use valveless_deploy::config::{DeployConfig, check_seconds, resolve_scenario, top_of_leaderboard};
 use valveless_deploy::control_loop::{ControlLoop, ControllerSummary, LoopSettings, RATE_RANGE_HZ, ReferenceSource};
+use valveless_deploy::event_log::EventLog;
 use valveless_env::reference::ReferenceTrajectory;
 
 /// Runs a controller at a fixed rate against a CAN bus.
@@ -50,10 +52,10 @@ struct Cli {
     /// Episode seed whose reference is drawn (for scenarios with a random reference).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// `udp:LOCAL=REMOTE`, `slcan:/dev/pts/N`, `socketcan:can0` or `memory:NAME`.
+    /// `udp:LOCAL=REMOTE`, `slcan:/dev/pts/N` or `socketcan:can0`.
     #[arg(long)]
     bus: String,
-    /// Stop after this many seconds (default: at SIGINT/SIGTERM).
+    /// Stop after this many seconds, at most a year (default: at SIGINT/SIGTERM).
     #[arg(long)]
     duration: Option<f64>,
     /// Write every frame sent and received to this candump log.
@@ -77,15 +79,22 @@ fn main() -> ExitCode {
     }
 }
 
+/// The longest `--duration` [s]: a year.
+const MAX_DURATION_S: f64 = 365.0 * 86_400.0;
+
 fn run(cli: Cli) -> Result<(Cli, ControllerSummary), String> {
+    let started = Instant::now();
     let (low, high) = RATE_RANGE_HZ;
     if !(low..=high).contains(&cli.rate_hz) {
         return Err(format!("--rate-hz {}: must be {low}…{high} Hz", cli.rate_hz));
     }
     if let Some(d) = cli.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(format!("--duration {d}: must be a positive number of seconds"));
-        }
+        check_seconds(
+            "--duration",
+            d,
+            MAX_DURATION_S,
+            "a year; leave --duration out to run until SIGINT/SIGTERM",
+        )?;
     }
     let config = match &cli.config {
         Some(path) => DeployConfig::load(path).map_err(|e| e.to_string())?,
@@ -95,11 +104,14 @@ fn run(cli: Cli) -> Result<(Cli, ControllerSummary), String> {
         (Some(spec), _) => (spec.clone(), serde_json::Value::Null),
         (None, Some(path)) => {
             let pick = top_of_leaderboard(path).map_err(|e| e.to_string())?;
-            eprintln!(
-                "event=leaderboard file={} controller={} score={:.1}",
-                path.display(),
-                pick.controller,
-                pick.score
+            let file = path.display().to_string();
+            EventLog::new(started).event(
+                "leaderboard",
+                &[
+                    ("file", &file),
+                    ("controller", &pick.controller),
+                    ("score", &format!("{:.1}", pick.score)),
+                ],
             );
             (pick.controller, pick.config)
         }
@@ -143,7 +155,7 @@ fn run(cli: Cli) -> Result<(Cli, ControllerSummary), String> {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
     }
     let bus_spec = cli.bus.clone();
-    let mut open = || valveless_deploy::bus::open(&bus_spec);
+    let mut open = || valveless_deploy::bus::open_standalone(&bus_spec);
     let summary = ControlLoop::new(settings, controller, reference)
         .run(&mut open, log, &stop)
         .map_err(|e| format!("--bus {}: {e}", cli.bus))?;
@@ -156,8 +168,8 @@ fn print_summary((cli, s): &(Cli, ControllerSummary)) {
         return;
     }
     println!(
-        "controller={} bus={} rate_hz={} ticks={} run_ticks={} state={:?} reason={:?}",
-        s.controller, s.bus, s.rate_hz, s.ticks, s.run_ticks, s.state, s.reason
+        "controller={} bus={} rate_hz={} ticks={} run_ticks={} state={} reason={} stalls={}",
+        s.controller, s.bus, s.rate_hz, s.ticks, s.run_ticks, s.state, s.reason, s.stalls
     );
     println!(
         "deadline_misses={} compute_us p50={:.1} p99={:.1} p99.9={:.1} max={:.1} send_latency_us p50={:.1} p99={:.1} p99.9={:.1} max={:.1}",
@@ -173,7 +185,18 @@ fn print_summary((cli, s): &(Cli, ControllerSummary)) {
     );
     let f = &s.faults;
     println!(
-        "frames_received={} frames_sent={} crc={} counter={} range={} length={} unknown_id={} timeouts={} reconnects={}",
-        s.frames_received, s.frames_sent, f.crc, f.counter, f.range, f.length, f.unknown_id, f.timeouts, s.reconnects
+        "frames_received={} frames_sent={} crc={} counter={} range={} length={} timeouts={} foreign_frames={} foreign_rejected={} unknown_id={} malformed_input={} reconnects={}",
+        s.frames_received,
+        s.frames_sent,
+        f.crc,
+        f.counter,
+        f.range,
+        f.length,
+        f.timeouts,
+        s.foreign_frames,
+        s.foreign_rejected,
+        s.unknown_id,
+        s.malformed_input,
+        s.reconnects
     );
 }

@@ -16,7 +16,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use valveless_deploy::candump::CandumpLog;
-use valveless_deploy::config::{DeployConfig, resolve_scenario};
+use valveless_deploy::config::{DeployConfig, check_seconds, resolve_scenario};
 use valveless_deploy::control_loop::RATE_RANGE_HZ;
 use valveless_deploy::faults::FaultSpec;
 use valveless_deploy::plant_loop::{PlantLoop, PlantSettings, PlantSummary};
@@ -34,26 +34,27 @@ struct Cli {
     /// Episode seed (the true plant, noise and the injected faults).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// `udp:LOCAL=REMOTE`, `slcan:/dev/pts/N`, `socketcan:can0` or `memory:NAME`.
+    /// `udp:LOCAL=REMOTE`, `slcan:/dev/pts/N` or `socketcan:can0`.
     #[arg(long)]
     bus: String,
     /// Control and sensor rate [Hz] (default: the scenario's).
     #[arg(long)]
     rate_hz: Option<f64>,
-    /// Run length after the start [s] (default: the scenario's duration).
+    /// Run length after the start [s], at most an hour (default: the scenario's duration).
     #[arg(long)]
     duration: Option<f64>,
     /// Faults on the sensor frames: drop=P,corrupt=P,delay-ms=D,stall-at-s=T,stall-for-s=S.
     #[arg(long, default_value = "")]
     faults: String,
-    /// Longest wait for the controller's heartbeat in run [s].
+    /// Longest wait for the controller's heartbeat in run [s], at most a day.
     #[arg(long, default_value_t = 30.0)]
     wait_s: f64,
     /// Also play the supervisor: send the scenario's reference as PositionSetpoint frames (for
     /// `valveless-controller --reference can`).
     #[arg(long)]
     setpoints: bool,
-    /// Deployment configuration (its node ids and `safety.max_counter_delta`).
+    /// Deployment configuration (its node ids, `[safe_state]` and `[safety]`: the alive-counter
+    /// step and the pump-driver watchdog).
     #[arg(long, value_name = "DEPLOY_TOML")]
     config: Option<PathBuf>,
     /// Write every frame sent and received to this candump log.
@@ -72,22 +73,28 @@ fn main() -> ExitCode {
                 println!("{}", serde_json::to_string_pretty(&summary).unwrap_or_default());
             } else {
                 println!(
-                    "scenario={} seed={} periods={} rms_error_mm={:.3} max_error_mm={:.3} failure={}",
+                    "scenario={} seed={} periods={} rms_error_mm={:.3} max_error_mm={:.3} failure={} driver_state={} driver_reason={} driver_safe_periods={}",
                     summary.scenario,
                     summary.seed,
                     summary.periods,
                     summary.rms_error_m * 1e3,
                     summary.metrics.max_error_m * 1e3,
-                    summary.failure.as_deref().unwrap_or("none")
+                    summary.failure.as_deref().unwrap_or("none"),
+                    summary.driver_state.name(),
+                    summary.driver_reason.name(),
+                    summary.driver_safe_periods
                 );
                 let f = &summary.frames;
                 println!(
-                    "received={} sent={} rejected crc={} counter={} range={} held_periods={} heartbeat_changes={}",
+                    "received={} sent={} rejected crc={} counter={} range={} length={} unknown_id={} bus_errors={} held_periods={} heartbeat_changes={}",
                     f.received,
                     f.sent,
                     f.crc_rejected,
                     f.counter_rejected,
                     f.range_rejected,
+                    f.length_rejected,
+                    f.unknown_id,
+                    f.bus_errors,
                     summary.held_periods,
                     summary.heartbeat.len()
                 );
@@ -104,6 +111,11 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// The longest `--duration` [s]: an hour.
+const MAX_DURATION_S: f64 = 3600.0;
+/// The longest `--wait-s` [s]: a day.
+const MAX_WAIT_S: f64 = 86_400.0;
 
 fn run(cli: &Cli) -> Result<PlantSummary, String> {
     let faults = FaultSpec::parse(&cli.faults).map_err(|e| format!("--faults {}: {e}", cli.faults))?;
@@ -122,13 +134,15 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         }
         episode.control_rate_hz = rate;
     }
-    for (flag, value) in [("--duration", cli.duration), ("--wait-s", Some(cli.wait_s))] {
-        if let Some(v) = value {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{flag} {v}: must be a positive number of seconds"));
-            }
-        }
+    if let Some(d) = cli.duration {
+        check_seconds(
+            "--duration",
+            d,
+            MAX_DURATION_S,
+            "an hour: the plant keeps every period for the benchmark's metrics",
+        )?;
     }
+    check_seconds("--wait-s", cli.wait_s, MAX_WAIT_S, "a day")?;
     let settings = PlantSettings {
         scenario: name,
         seed: cli.seed,
@@ -136,7 +150,8 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
         duration_s: cli.duration,
         wait_s: cli.wait_s,
         faults,
-        max_counter_delta: config.safety.max_counter_delta,
+        safety: config.safety,
+        safe_state: config.safe_state,
         setpoints: cli.setpoints,
     };
     let log = match &cli.log {
@@ -147,6 +162,6 @@ fn run(cli: &Cli) -> Result<PlantSummary, String> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
     }
-    let mut bus = valveless_deploy::bus::open(&cli.bus).map_err(|e| format!("--bus {}: {e}", cli.bus))?;
+    let mut bus = valveless_deploy::bus::open_standalone(&cli.bus).map_err(|e| format!("--bus {}: {e}", cli.bus))?;
     Ok(PlantLoop::new(settings, episode).run(bus.as_mut(), log, &stop))
 }

@@ -5,7 +5,7 @@
 //! | `slcan:PATH[,bitrate=N]` | a serial CAN adapter speaking the Lawicel ASCII protocol (a pty in tests) | [`slcan`] |
 //! | `udp:LOCAL=REMOTE` | CAN over UDP in the cannelloni wire format, unicast between two explicit addresses | [`udp`] |
 //! | `socketcan:IFACE` | Linux SocketCAN (`--features socketcan`) | `socketcan` |
-//! | `memory[:NAME]` | two ends in one process, joined by name | [`memory`] |
+//! | `memory[:NAME]` | two ends in one process, joined by name (refused by the binaries, [`open_standalone`]) | [`memory`] |
 //!
 //! Every transport carries classic frames with 29-bit identifiers ([`Frame`]); standard
 //! (11-bit), remote, error and CAN FD frames from other nodes of a shared bus are not ours and
@@ -52,6 +52,20 @@ pub fn open(spec: &str) -> Result<Box<dyn Bus>, BusError> {
             ),
         )),
     }
+}
+
+/// [`open`] for a binary on its own: `memory:` is refused, since its other end can only be in
+/// the same process.
+pub fn open_standalone(spec: &str) -> Result<Box<dyn Bus>, BusError> {
+    if spec.split(':').next() == Some("memory") {
+        return Err(spec_error(
+            spec,
+            "the in-memory bus joins two ends in one process, and this process has no peer on it: \
+             use udp:LOCAL=REMOTE, slcan:PATH or socketcan:IFACE"
+                .to_owned(),
+        ));
+    }
+    open(spec)
 }
 
 #[cfg(feature = "socketcan")]

@@ -52,6 +52,9 @@ impl Encoder {
 pub struct Decoder {
     ids: [u32; 7],
     counters: [Option<u8>; 7],
+    /// Frames of each message rejected before their counter was read (CRC, length) since
+    /// its last accepted counter.
+    unread: [u8; 7],
     max_counter_delta: u8,
     frames_lost: u64,
 }
@@ -67,6 +70,7 @@ impl Decoder {
         Self {
             ids: ids(&nodes),
             counters: [None; 7],
+            unread: [0; 7],
             max_counter_delta: 1,
             frames_lost: 0,
         }
@@ -88,6 +92,7 @@ impl Decoder {
     /// Forgets every message's last alive counter: the next frame of each is taken as it is.
     pub fn reset(&mut self) {
         self.counters = [None; 7];
+        self.unread = [0; 7];
     }
 
     /// The message of `frame` if its identifier, length, CRC, alive counter and signal ranges
@@ -101,16 +106,20 @@ impl Decoder {
         let kind = MessageKind::ALL[k];
         let spec = kind.spec();
         if frame.len != MessageSpec::LEN {
+            self.unread[k] = self.unread[k].saturating_add(1);
             return Err(FrameFault::Length {
+                message: spec.name,
                 id: frame.id,
                 len: frame.len,
             });
         }
         if e2e_crc(spec.data_id(), &frame.data) != frame.data[0] {
+            self.unread[k] = self.unread[k].saturating_add(1);
             return Err(FrameFault::Crc { message: spec.name });
         }
         let counter = frame.data[1] & 0x0F;
         let last = self.counters[k].replace(counter);
+        let unread = std::mem::take(&mut self.unread[k]);
         if let Some(last) = last {
             let expected = (last + 1) & 0x0F;
             if counter == last {
@@ -120,14 +129,20 @@ impl Decoder {
                 });
             }
             let delta = counter.wrapping_sub(last) & 0x0F;
-            if delta > self.max_counter_delta {
+            // Each frame rejected unread may have taken one step (module docs); a step back
+            // (15) stays a fault.
+            let allowed = self
+                .max_counter_delta
+                .saturating_add(unread)
+                .min(Self::MAX_COUNTER_DELTA);
+            if delta > allowed {
                 return Err(FrameFault::SkippedCounter {
                     message: spec.name,
                     expected,
                     got: counter,
                 });
             }
-            self.frames_lost += u64::from(delta - 1);
+            self.frames_lost += u64::from(delta.saturating_sub(1 + unread.min(delta - 1)));
         }
         let word = u64::from_le_bytes(frame.data);
         let mut values = [0.0; MAX_SIGNALS];

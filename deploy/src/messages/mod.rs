@@ -33,6 +33,13 @@
 //! a single lost frame costs one rejected frame, not a stream of them), then every signal's
 //! range.
 //!
+//! **After a CRC or length reject** (AUTOSAR E2E leaves this to the receiver's
+//! configuration): the rejected frame's counter cannot be trusted, but a frame of its message
+//! did arrive, so the next one may step the counter by one more than `max_counter_delta`
+//! (one more per such reject since the last accepted frame) without a counter fault, and those
+//! steps are not counted as lost frames. A corrupted frame therefore costs one rejection, not
+//! two; a lost frame still costs the next one unless `max_counter_delta` allows the step.
+//!
 //! **Quantization**: encoding subtracts the offset, divides by the factor and rounds to the
 //! nearest integer (half away from zero), so a decoded value is within half a factor of the
 //! encoded one: 0.5 mA, 5·10⁻⁵ (valves), 0.5 µm, 5 Pa, 0.05 rpm, 0.5 µm/s. A value outside
@@ -118,6 +125,9 @@ pub enum SafeReason {
     Shutdown,
     /// The controller produced a non-finite command (5).
     NonFiniteCommand,
+    /// The controller's own loop stalled (a tick late by more than the sensor timeout): it
+    /// re-enters init, as at start (6).
+    ControllerStall,
 }
 
 impl ControllerState {
@@ -132,13 +142,14 @@ impl ControllerState {
 
 impl SafeReason {
     /// Every reason, in raw-value order.
-    pub const ALL: [SafeReason; 6] = [
+    pub const ALL: [SafeReason; 7] = [
         SafeReason::None,
         SafeReason::SensorTimeout,
         SafeReason::FrameFaults,
         SafeReason::TransportLoss,
         SafeReason::Shutdown,
         SafeReason::NonFiniteCommand,
+        SafeReason::ControllerStall,
     ];
 
     /// The DBC value-table name (`none`, `sensor_timeout`, …).
@@ -150,6 +161,7 @@ impl SafeReason {
             "transport_loss",
             "shutdown",
             "non_finite_command",
+            "controller_stall",
         ][self as usize]
     }
 }
@@ -256,8 +268,10 @@ pub enum FrameFault {
         id: u32,
     },
     /// A known identifier with a data length other than 8.
-    #[error("frame id {id:08X}: data length {len}, must be 8")]
+    #[error("{message} (frame id {id:08X}): data length {len}, must be 8")]
     Length {
+        /// The DBC message name.
+        message: &'static str,
         /// The 29-bit identifier.
         id: u32,
         /// The received length.
@@ -302,4 +316,21 @@ pub enum FrameFault {
         /// `Message.signal`.
         signal: &'static str,
     },
+}
+
+impl FrameFault {
+    /// The message the rejected frame belongs to (`None` for an unknown identifier).
+    pub fn message(&self) -> Option<MessageKind> {
+        let name = match self {
+            FrameFault::UnknownId { .. } => return None,
+            FrameFault::Length { message, .. }
+            | FrameFault::Crc { message }
+            | FrameFault::RepeatedCounter { message, .. }
+            | FrameFault::SkippedCounter { message, .. } => message,
+            FrameFault::OutOfRange { signal, .. } | FrameFault::NotFinite { signal } => {
+                signal.split('.').next().unwrap_or(signal)
+            }
+        };
+        MessageKind::ALL.into_iter().find(|kind| kind.name() == name)
+    }
 }

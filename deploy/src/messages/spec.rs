@@ -302,7 +302,7 @@ pub static MESSAGES: [MessageSpec; 7] = [
         sender: Node::Controller,
         signals: &[
             signal!(ControllerStatus.state: 12 | 2, unsigned, (1.0, 0.0) [0.0, 2.0] ""),
-            signal!(ControllerStatus.safe_reason: 14 | 3, unsigned, (1.0, 0.0) [0.0, 5.0] ""),
+            signal!(ControllerStatus.safe_reason: 14 | 3, unsigned, (1.0, 0.0) [0.0, 6.0] ""),
             signal!(ControllerStatus.crc_faults: 17 | 7, unsigned, (1.0, 0.0) [0.0, 127.0] "", saturating),
             signal!(ControllerStatus.counter_faults: 24 | 7, unsigned, (1.0, 0.0) [0.0, 127.0] "", saturating),
             signal!(ControllerStatus.range_faults: 31 | 7, unsigned, (1.0, 0.0) [0.0, 127.0] "", saturating),
