@@ -115,6 +115,17 @@ pub enum ControllerError {
         /// What is wrong, naming the field or tensor.
         message: String,
     },
+    /// A controller that drives hardware the plant's circuit lacks (`vl` on a circuit without
+    /// the flow-control valves of Fig. 4.1).
+    #[error("controller `{controller}` needs {needs}, which circuit `{circuit}` lacks")]
+    UnsupportedCircuit {
+        /// Controller name.
+        controller: String,
+        /// The circuit of the plant (its preset name, `valves.circuit`).
+        circuit: String,
+        /// What the controller needs.
+        needs: String,
+    },
     /// An observation of the wrong length given to [`policy::Policy::act`].
     #[error("policy `{policy}`: the observation has {got} entries, its layout {expected}")]
     ObservationSize {

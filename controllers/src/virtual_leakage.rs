@@ -104,9 +104,18 @@ struct Terms {
 
 impl VirtualLeakage {
     /// A `vl` loop for the nominal plant `prior` (it uses the charge pressure P0); rejects a
-    /// configuration out of range ([`VirtualLeakageConfig::validate`]).
+    /// configuration out of range ([`VirtualLeakageConfig::validate`]) and a circuit without
+    /// the flow-control valves it drives.
     pub fn new(config: VirtualLeakageConfig, prior: &PlantParams) -> Result<Self, ControllerError> {
         config.validate()?;
+        let circuit = prior.valves.circuit;
+        if !circuit.has_flow_control_valves() {
+            return Err(ControllerError::UnsupportedCircuit {
+                controller: "vl".into(),
+                circuit: valveless_env::params::Choice::name(circuit).into(),
+                needs: "the flow-control valves 4a/4b of Fig. 4.1".into(),
+            });
+        }
         Ok(Self {
             charge_pressure_pa: prior.valves.charge_pressure_pa,
             mean: [LowPass::new(config.mean_time_constant_s); 2],

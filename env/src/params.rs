@@ -192,7 +192,53 @@ pub enum ShuttleModel {
     Spool,
 }
 
-/// Check, relief, shuttle and flow-control valves and the charge line (Fig. 4.1, Table 5.1).
+/// The circuit that balances the differential flow of the single-rod cylinder against the
+/// charge line (§2.2, §4.2). Every circuit has the check valves 3a/3b (make-up from the charge
+/// line; on the P.O. circuits they are the check function of the P.O. valves) and the relief
+/// valves 5a/5b; they differ in the logic that returns the hot oil.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CircuitKind {
+    /// Fig. 4.1: the 3-position 3-way shuttle valve (`shuttle_model`) and the flow-control
+    /// valves 4a/4b (the default).
+    Shuttle,
+    /// Fig. 4.9 with "ideal" pilot-operated check valves (Sun CKCV): each line's valve opens it
+    /// to the charge line while the other line's pressure exceeds a constant reference P01
+    /// (Fig. 4.10). No flow-control valves.
+    PoIdeal,
+    /// Fig. 4.9 with "common" P.O. check valves (Parker CPH124P): line k opens while
+    /// p_j − p_k/α > P0, p_j the other line, α the pilot area ratio (Fig. 4.11). No flow-control
+    /// valves.
+    PoCommon,
+    /// Fig. 2.5: Hewett's 2-position 3-way valve, which connects one line or the other to the
+    /// charge line and has no closed centre. No flow-control valves.
+    Hewett,
+}
+
+impl CircuitKind {
+    /// The circuit has the flow-control valves 4a/4b of Fig. 4.1 (the virtual leakage of §4.4).
+    pub fn has_flow_control_valves(self) -> bool {
+        self == CircuitKind::Shuttle
+    }
+
+    /// The two line valves are pilot-operated check valves (Fig. 4.9).
+    pub fn pilot_operated(self) -> bool {
+        matches!(self, CircuitKind::PoIdeal | CircuitKind::PoCommon)
+    }
+}
+
+impl Choice for CircuitKind {
+    const VALUES: &'static [Self] = &[
+        CircuitKind::Shuttle,
+        CircuitKind::PoIdeal,
+        CircuitKind::PoCommon,
+        CircuitKind::Hewett,
+    ];
+    const NAMES: &'static [&'static str] = &["shuttle", "po-ideal", "po-common", "hewett"];
+}
+
+/// Check, relief, shuttle and flow-control valves and the charge line (Fig. 4.1, Table 5.1), or
+/// the valves of another circuit ([`CircuitKind`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ValveParams {
     /// Charge pressure P0 [Pa] (150 psi on the testbed).
@@ -215,6 +261,18 @@ pub struct ValveParams {
     pub shuttle_full_shift_pressure_pa: f64,
     /// Spool overlap s_0 ∈ [0, 1): the fraction of travel before a port opens (spool model).
     pub shuttle_overlap: f64,
+    /// The circuit (the default: Fig. 4.1's shuttle circuit).
+    pub circuit: CircuitKind,
+    /// Reference pressure P01 above which the pilot opens an ideal P.O. check valve [Pa]
+    /// (`po-ideal`, Fig. 4.10).
+    pub po_reference_pressure_pa: f64,
+    /// Pilot area ratio α of a common P.O. check valve (`po-common`, Fig. 4.11: α = 3).
+    pub po_pilot_area_ratio: f64,
+    /// Flow resistance of a fully opened P.O. check valve [Pa·s/m³].
+    pub po_on_resistance_pa_s_per_m3: f64,
+    /// Pilot pressure above the opening condition that opens a P.O. check valve fully [Pa]
+    /// (the poppet's lift; the valve opens in proportion below it).
+    pub po_full_opening_pressure_pa: f64,
     /// Flow-control valve (4a/4b) conductance when fully open G_fcv [m³/(s·Pa)].
     pub flow_control_conductance_m3_per_s_pa: f64,
     /// Time constant of the flow-control valve opening τ_v [s].

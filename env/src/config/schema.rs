@@ -3,7 +3,7 @@
 //! physics allows. The table is data so that the parser, the error messages and generated docs
 //! read the same thing; a test checks that it covers every field of [`PlantParams`].
 
-use crate::params::{Choice, FrictionModel, PlantParams, ShuttleModel};
+use crate::params::{Choice, CircuitKind, FrictionModel, PlantParams, ShuttleModel};
 use crate::units::Dimension;
 
 /// One end of a [`Range`].
@@ -303,6 +303,11 @@ pub static SCHEMA: &[FieldInfo] = &[
     real!(valves.shuttle_time_constant_s, "shuttle_time_constant", Time, POSITIVE, TIME_CONSTANT),
     real!(valves.shuttle_full_shift_pressure_pa, "shuttle_full_shift_pressure", Pressure, POSITIVE, "it divides the pressure difference"),
     real!(valves.shuttle_overlap, "shuttle_overlap", Dimensionless, FRACTION_BELOW_ONE, "the ports must open before full travel"),
+    choice!(valves.circuit, "circuit", CircuitKind, "the plant knows these circuits (thesis §2.2, §4.2)"),
+    real!(valves.po_reference_pressure_pa, "po_reference_pressure", Pressure, POSITIVE, "a pilot reference is a positive gauge pressure"),
+    real!(valves.po_pilot_area_ratio, "po_pilot_area_ratio", Dimensionless, POSITIVE, "it divides the line pressure"),
+    real!(valves.po_on_resistance_pa_s_per_m3, "po_on_resistance", Resistance, POSITIVE, "it divides the pressure drop"),
+    real!(valves.po_full_opening_pressure_pa, "po_full_opening_pressure", Pressure, POSITIVE, "it divides the pilot pressure"),
     real!(valves.flow_control_conductance_m3_per_s_pa, "flow_control_conductance", Conductance, NON_NEGATIVE, COEFFICIENT),
     real!(valves.flow_control_time_constant_s, "flow_control_time_constant", Time, POSITIVE, TIME_CONSTANT),
     real!(sensors.position_noise_m, "position_noise", Length, NON_NEGATIVE, NOISE),
@@ -394,6 +399,11 @@ pub(crate) fn blank() -> PlantParams {
             shuttle_time_constant_s: 0.0,
             shuttle_full_shift_pressure_pa: 0.0,
             shuttle_overlap: 0.0,
+            circuit: CircuitKind::Shuttle,
+            po_reference_pressure_pa: 0.0,
+            po_pilot_area_ratio: 0.0,
+            po_on_resistance_pa_s_per_m3: 0.0,
+            po_full_opening_pressure_pa: 0.0,
             flow_control_conductance_m3_per_s_pa: 0.0,
             flow_control_time_constant_s: 0.0,
         },
@@ -456,6 +466,7 @@ mod tests {
             }
         }
         assert_eq!(p.valves.shuttle_model, ShuttleModel::Ideal);
+        assert_ne!(p.valves.circuit, CircuitKind::Shuttle);
         assert_eq!(p.friction.model, FrictionModel::Regularized);
     }
 

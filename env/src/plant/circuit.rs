@@ -1,5 +1,6 @@
-//! The circuit's equations (DESIGN §2.2, thesis Fig. 4.1), written once: every valve's flow, the
-//! pump flow, the forces on the rod and the line volumes. Both integrators evaluate the model
+//! The circuit's equations (DESIGN §2.2, thesis Fig. 4.1, and the circuits of §4.2 it is compared
+//! with), written once: every valve's flow, the pump flow, the forces on the rod and the line
+//! volumes. Both integrators evaluate the model
 //! through these functions; where the semi-implicit scheme solves a pressure node implicitly it
 //! uses the same conductances and opening pressures ([`Circuit::check_valve`],
 //! [`Circuit::relief_valve`]).
@@ -19,10 +20,25 @@
 //!                                                       s = sign(p_a − p_b), s0 = 0)
 //! F_stop  = k_stop·penetration − c_stop·v, pushing only          end stops at x = 0 and x = L
 //! ```
+//! The valve in the shuttle's place (Q_sh) depends on the circuit ([`CircuitKind`]); the
+//! circuits without the flow-control valves have G_fcv = 0:
+//! ```text
+//! hewett (Fig. 2.5):     2-position spool, no overlap and no centre:
+//!                        opening_b = max(0, s), opening_a = max(0, −s), τ_s·ds/dt = target − s,
+//!                        target = sign(p_a − p_b) while |p_a − p_b| > Δp_s, else the end the
+//!                        spool is nearer to (the spool stays where the pilot last pushed it)
+//! po-ideal (Fig. 4.10):  opening_b = clamp((p_a − P01)/Δp_po, 0, 1),
+//!                        opening_a = clamp((p_b − P01)/Δp_po, 0, 1)
+//! po-common (Fig. 4.11): opening_b = clamp((p_a − p_b/α − P0)/Δp_po, 0, 1),
+//!                        opening_a = clamp((p_b − p_a/α − P0)/Δp_po, 0, 1)
+//! Q_po,k = opening_k·(p_k − P0)/R_po                       P.O. valves opened by their pilots
+//! ```
+//! The P.O. valves have no opening dynamics (§4.2 neglects them); their check function is the
+//! check valves 3a/3b.
 //! The friction law F_fric is [`super::friction`]; β(p) is [`Circuit::bulk_modulus_pa`].
 
 use super::friction::FrictionLaw;
-use crate::params::{PlantParams, ShuttleModel};
+use crate::params::{CircuitKind, PlantParams, ShuttleModel};
 
 /// The circuit's constants, derived once from the parameters, and its equations. Products and
 /// reciprocals of parameters are kept so that the substep multiplies instead of dividing (each
@@ -63,8 +79,20 @@ pub(crate) struct Circuit {
     pub flow_per_rev: f64,
     /// Flow ripple amplitude (fraction of the mean flow) and piston count.
     pub ripple: (f64, f64),
-    /// The shuttle has spool dynamics (else the ideal switch of Eq. 4.5).
+    /// The circuit.
+    pub kind: CircuitKind,
+    /// The valve in the shuttle's place has spool dynamics (the spool shuttle and Hewett's valve;
+    /// else the ideal switch of Eq. 4.5, or the P.O. valves without a spool).
     pub spool_shuttle: bool,
+    /// P.O. valves: the pilot reference (P01 of `po-ideal`, P0 of `po-common`) [Pa].
+    pub po_reference: f64,
+    /// P.O. valves: the line pressure's weight in the opening condition (1/α of `po-common`,
+    /// 0 for `po-ideal`).
+    pub po_line_weight: f64,
+    /// P.O. valves: 1/Δp_po [1/Pa].
+    pub inv_po_full_opening_pressure: f64,
+    /// P.O. valves: 1/R_po [m³/(s·Pa)].
+    pub po_on_conductance: f64,
     /// 1/Δp_s [1/Pa].
     pub inv_shuttle_shift_pressure: f64,
     /// 1/R_on [m³/(s·Pa)].
@@ -105,8 +133,21 @@ pub(crate) struct EndStop {
 impl Circuit {
     pub fn new(p: &PlantParams) -> Self {
         let v = &p.valves;
-        let spool_shuttle = v.shuttle_model == ShuttleModel::Spool;
-        let shuttle_overlap = if spool_shuttle { v.shuttle_overlap } else { 0.0 };
+        let kind = v.circuit;
+        let spool_shuttle = match kind {
+            CircuitKind::Shuttle => v.shuttle_model == ShuttleModel::Spool,
+            CircuitKind::Hewett => true,
+            CircuitKind::PoIdeal | CircuitKind::PoCommon => false,
+        };
+        let shuttle_overlap = if kind == CircuitKind::Shuttle && spool_shuttle {
+            v.shuttle_overlap
+        } else {
+            0.0
+        };
+        let (po_reference, po_line_weight) = match kind {
+            CircuitKind::PoIdeal => (v.po_reference_pressure_pa, 0.0),
+            _ => (v.charge_pressure_pa, 1.0 / v.po_pilot_area_ratio),
+        };
         let mass = p.load.moving_mass_kg();
         Self {
             a1: p.cylinder.piston_area_m2(),
@@ -121,12 +162,21 @@ impl Circuit {
             check_conductance: v.check_valve_conductance_m3_per_s_pa,
             relief_pressure: v.relief_pressure_pa,
             relief_conductance: v.relief_conductance_m3_per_s_pa,
-            flow_control_conductance: v.flow_control_conductance_m3_per_s_pa,
+            flow_control_conductance: if kind.has_flow_control_valves() {
+                v.flow_control_conductance_m3_per_s_pa
+            } else {
+                0.0
+            },
             external_leakage: p.lines.external_leakage_m3_per_s_pa,
             cross_port_leakage: p.pump.cross_port_leakage_m3_per_s_pa,
             flow_per_rev: p.pump.max_displacement_m3_per_rev,
             ripple: (p.pump.flow_ripple_fraction, p.pump.piston_count),
+            kind,
             spool_shuttle,
+            po_reference,
+            po_line_weight,
+            inv_po_full_opening_pressure: 1.0 / v.po_full_opening_pressure_pa,
+            po_on_conductance: 1.0 / v.po_on_resistance_pa_s_per_m3,
             inv_shuttle_shift_pressure: 1.0 / v.shuttle_full_shift_pressure_pa,
             shuttle_on_conductance: 1.0 / v.shuttle_on_resistance_pa_s_per_m3,
             shuttle_overlap,
@@ -148,11 +198,15 @@ impl Circuit {
         self.entrained_air.0 == 0.0
     }
 
-    /// The parameters use only the default model features (spool shuttle, no flow ripple,
-    /// constant β, stiction), for which the substep loop is compiled without their run-time
-    /// checks.
+    /// The parameters use only the default model features (the shuttle circuit with the spool
+    /// shuttle, no flow ripple, constant β, stiction), for which the substep loop is compiled
+    /// without their run-time checks.
     pub fn default_features(&self) -> bool {
-        self.constant_bulk_modulus() && self.spool_shuttle && self.ripple.0 == 0.0 && self.friction.stiction
+        self.constant_bulk_modulus()
+            && self.kind == CircuitKind::Shuttle
+            && self.spool_shuttle
+            && self.ripple.0 == 0.0
+            && self.friction.stiction
     }
 
     /// 0 ≤ x ≤ L.
@@ -276,27 +330,57 @@ impl Circuit {
         self.external_leakage * p
     }
 
-    /// Spool position the pressure difference p_a − p_b drives the shuttle towards (spool model),
-    /// or the switch position itself (ideal model). `default_features`: the spool model is known
-    /// to be on.
+    /// Spool position the pressure difference p_a − p_b drives the valve in the shuttle's place
+    /// towards from `spool` (spool model, Hewett's valve), or the switch position itself (ideal
+    /// model; 0 on the P.O. circuits, which have no spool). `default_features`: the spool shuttle
+    /// is known to be on.
     #[inline(always)]
-    pub fn spool_target(&self, pressure_difference: f64, default_features: bool) -> f64 {
+    pub fn spool_target(&self, pressure_difference: f64, spool: f64, default_features: bool) -> f64 {
         let dp = pressure_difference;
-        if default_features || self.spool_shuttle {
-            clamp(dp * self.inv_shuttle_shift_pressure, -1.0, 1.0)
-        } else if dp > 0.0 {
-            1.0
-        } else if dp < 0.0 {
-            -1.0
-        } else {
-            0.0
+        if default_features || (self.spool_shuttle && self.kind == CircuitKind::Shuttle) {
+            return clamp(dp * self.inv_shuttle_shift_pressure, -1.0, 1.0);
+        }
+        let sign = |x: f64| {
+            if x > 0.0 {
+                1.0
+            } else if x < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        };
+        match self.kind {
+            CircuitKind::Shuttle => sign(dp),
+            CircuitKind::Hewett if (dp * self.inv_shuttle_shift_pressure).abs() > 1.0 || spool == 0.0 => {
+                if dp >= 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                }
+            }
+            CircuitKind::Hewett => sign(spool),
+            CircuitKind::PoIdeal | CircuitKind::PoCommon => 0.0,
         }
     }
 
-    /// Shuttle conductances (to charge) of line A and B [m³/(s·Pa)] at spool position `spool`:
-    /// Q_sh,k = G_k·(p_k − P0).
+    /// Conductances to charge of line A and B [m³/(s·Pa)] through the valve in the shuttle's
+    /// place, Q_sh,k = G_k·(p_k − P0): the spool's at position `spool`, or the P.O. valves' at
+    /// the pilot pressures `pa`, `pb`. `default_features`: the spool shuttle is known to be on.
     #[inline(always)]
-    pub fn shuttle_conductances(&self, spool: f64) -> [f64; 2] {
+    pub fn shuttle_conductances(&self, spool: f64, pa: f64, pb: f64, default_features: bool) -> [f64; 2] {
+        if !default_features && self.kind.pilot_operated() {
+            let opening = |pilot: f64, line: f64| {
+                clamp(
+                    (pilot - self.po_line_weight * line - self.po_reference) * self.inv_po_full_opening_pressure,
+                    0.0,
+                    1.0,
+                )
+            };
+            return [
+                self.po_on_conductance * opening(pb, pa),
+                self.po_on_conductance * opening(pa, pb),
+            ];
+        }
         let opening = |s: f64| clamp((s - self.shuttle_overlap) * self.inv_shuttle_span, 0.0, 1.0);
         [
             self.shuttle_on_conductance * opening(-spool),
@@ -330,7 +414,8 @@ pub struct Flows {
     pub cross_port_leakage: f64,
     /// Check valve flows from the charge line into line A and B.
     pub check: [f64; 2],
-    /// Shuttle valve flows from line A and B to the charge line.
+    /// Flows from line A and B to the charge line through the shuttle valve, or the valve in its
+    /// place on another circuit (Hewett's valve, the P.O. valves opened by their pilots).
     pub shuttle: [f64; 2],
     /// Flow-control valve flows from line A and B to the charge line.
     pub flow_control: [f64; 2],
@@ -352,7 +437,7 @@ impl Circuit {
     /// Every flow at state `s` with the full-displacement pump flow `full_flow` = D_max·n/60.
     pub fn flows(&self, s: &super::PlantState, full_flow: f64) -> Flows {
         let p = [s.pressure_a_pa, s.pressure_b_pa];
-        let shuttle_g = self.shuttle_conductances(s.shuttle_spool);
+        let shuttle_g = self.shuttle_conductances(s.shuttle_spool, p[0], p[1], false);
         let opening = [s.valve_opening_a, s.valve_opening_b];
         let per_line = |f: &dyn Fn(usize) -> f64| [f(0), f(1)];
         Flows {

@@ -149,9 +149,10 @@ pub(crate) struct Dissipation {
     pub in_contact: bool,
     /// Line volumes (V_a, V_b) at the mid-substep position [m³].
     pub volumes: (f64, f64),
-    /// The shuttle spool position the pressure update used (mid-substep in the semi-implicit
-    /// scheme), so that the booked shuttle flow is the one that flowed.
-    pub shuttle_spool: f64,
+    /// The conductances of the valve in the shuttle's place that the pressure update used
+    /// (at the mid-substep spool in the semi-implicit scheme), so that the booked flow is the
+    /// one that flowed [m³/(s·Pa)].
+    pub shuttle_conductances: [f64; 2],
 }
 
 impl Plant {
@@ -170,7 +171,7 @@ impl Plant {
         let c = &self.circuit;
         let p = [new.pressure_a_pa, new.pressure_b_pa];
         let above_charge = [p[0] - c.charge, p[1] - c.charge];
-        let shuttle_g = c.shuttle_conductances(dissipation.shuttle_spool);
+        let shuttle_g = dissipation.shuttle_conductances;
         let shuttle = [shuttle_g[0] * above_charge[0], shuttle_g[1] * above_charge[1]];
         let pump_flow = c.pump_flow(
             self.full_pump_flow_m3_per_s,

@@ -45,7 +45,8 @@ use serde::{Deserialize, Serialize};
 pub struct Command {
     /// Pump solenoid current [mA], positive extends; saturates at ±i_max.
     pub pump_current_ma: f64,
-    /// Flow-control valve 4a command (opening fraction, clamped to [0, 1]).
+    /// Flow-control valve 4a command (opening fraction, clamped to [0, 1]; without effect on a
+    /// circuit without flow-control valves).
     pub valve_a: f64,
     /// Flow-control valve 4b command (opening fraction, clamped to [0, 1]).
     pub valve_b: f64,
@@ -292,7 +293,7 @@ impl Plant {
             pressure_b_pa: pb,
             filtered_pressure_a_pa: pa,
             filtered_pressure_b_pa: pb,
-            shuttle_spool: c.spool_target(pa - pb, false),
+            shuttle_spool: c.spool_target(pa - pb, 0.0, false),
             ..PlantState::default()
         }
     }
@@ -371,7 +372,12 @@ impl Plant {
         debug_assert!(command.check_finite().is_ok(), "{command:?}");
         let target = Targets {
             displacement: self.params.pump_dead_zone(command.pump_current_ma),
-            valve: [command.valve_a.clamp(0.0, 1.0), command.valve_b.clamp(0.0, 1.0)],
+            // A circuit without flow-control valves leaves their commands without effect.
+            valve: if self.circuit.kind.has_flow_control_valves() {
+                [command.valve_a.clamp(0.0, 1.0), command.valve_b.clamp(0.0, 1.0)]
+            } else {
+                [0.0; 2]
+            },
         };
         let (max_substep_s, rk4) = match self.integrator {
             Integrator::SemiImplicit { max_substep_s } => (max_substep_s, false),

@@ -45,7 +45,12 @@ impl Plant {
                 stop_damping_w: stop.damping_power,
                 in_contact: stop.in_contact,
                 volumes: c.volumes(0.5 * (old.position_m + new.position_m)),
-                shuttle_spool: new.shuttle_spool,
+                shuttle_conductances: c.shuttle_conductances(
+                    new.shuttle_spool,
+                    new.pressure_a_pa,
+                    new.pressure_b_pa,
+                    false,
+                ),
             };
             period
                 .summary
@@ -149,7 +154,7 @@ impl Plant {
         let tau_filter = self.sensor_filter_time_constant_s();
         let filter_rate = |p: f64, pf: f64| if tau_filter > 0.0 { (p - pf) / tau_filter } else { 0.0 };
         let spool_rate = if c.spool_shuttle {
-            (c.spool_target(s.pressure_a_pa - s.pressure_b_pa, false) - s.shuttle_spool)
+            (c.spool_target(s.pressure_a_pa - s.pressure_b_pa, s.shuttle_spool, false) - s.shuttle_spool)
                 / pv.valves.shuttle_time_constant_s
         } else {
             0.0
@@ -187,7 +192,7 @@ impl Plant {
         n = axpy(&n, &k4, h / 6.0);
         let c = &self.circuit;
         if !c.spool_shuttle {
-            n.shuttle_spool = c.spool_target(n.pressure_a_pa - n.pressure_b_pa, false);
+            n.shuttle_spool = c.spool_target(n.pressure_a_pa - n.pressure_b_pa, n.shuttle_spool, false);
         }
         n.pressure_a_pa = n.pressure_a_pa.max(c.cavitation);
         n.pressure_b_pa = n.pressure_b_pa.max(c.cavitation);

@@ -390,7 +390,7 @@ impl Plant {
                 s.valve_opening_b + (target.valve[1] - s.valve_opening_b) * hv,
             )
         };
-        let spool_target = c.spool_target(s.pressure_a_pa - s.pressure_b_pa, DEFAULT);
+        let spool_target = c.spool_target(s.pressure_a_pa - s.pressure_b_pa, s.shuttle_spool, DEFAULT);
         let (spool_mid, spool_new) = if DEFAULT || c.spool_shuttle {
             (
                 s.shuttle_spool + (spool_target - s.shuttle_spool) * hs,
@@ -421,7 +421,7 @@ impl Plant {
         }
         let q_pump = c.pump_flow(self.full_pump_flow_m3_per_s, delta_mid, angle_mid, DEFAULT)
             - c.cross_port_flow(leakage_pressure_difference_pa);
-        let shuttle_g = c.shuttle_conductances(spool_mid);
+        let shuttle_g = c.shuttle_conductances(spool_mid, s.pressure_a_pa, s.pressure_b_pa, DEFAULT);
         let node = |p: f64, volume: f64, q_explicit: f64, g_linear: f64| NodeStep {
             h_bulk: self.substep_bulk_modulus::<DEFAULT>(h, p),
             volume,
@@ -486,7 +486,7 @@ impl Plant {
             },
             in_contact: k0.in_contact || k1.in_contact,
             volumes: (va, vb),
-            shuttle_spool: spool_mid,
+            shuttle_conductances: shuttle_g,
         };
         n.filtered_pressure_a_pa += (n.pressure_a_pa - s.filtered_pressure_a_pa) * r.sensor_filter;
         n.filtered_pressure_b_pa += (n.pressure_b_pa - s.filtered_pressure_b_pa) * r.sensor_filter;

@@ -107,11 +107,9 @@ fn booking_equals_the_account_of_the_flows() {
         let mut e = PowerSums::default();
         plant.book::<true>(&mut e, &s, &new, dissipation);
         // The flows at the end of the substep, through the shuttle as the pressure update saw it.
-        let q = plant.flows(&PlantState {
-            shuttle_spool: dissipation.shuttle_spool,
-            ..new
-        });
         let p = [new.pressure_a_pa, new.pressure_b_pa];
+        let mut q = plant.flows(&new);
+        q.shuttle = [0, 1].map(|k| dissipation.shuttle_conductances[k] * (p[k] - c.charge));
         let sum = |f: &dyn Fn(usize) -> f64| f(0) + f(1);
         // Two-way valves: flow to the charge line is returned, make-up flow from it supplied.
         let returned = |k: usize| q.shuttle[k].max(0.0) + q.flow_control[k].max(0.0) + q.relief[k];
