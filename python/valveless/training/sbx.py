@@ -9,8 +9,10 @@ environment step; ``training.POLICY_DEFAULTS``). SBX runs the ``gradient_steps``
 ``train_freq`` in one compiled call, so ``train_freq = gradient_steps = k`` keeps one update per
 batch step while paying the Python overhead once per k updates (docs/performance.md).
 
-On one thread (``configure(1)``, before JAX computes anything) XLA runs on the calling thread
-only and a run is reproducible from its seed.
+On one thread (``configure(1)``, before JAX computes anything) XLA runs its operations without
+intra-op parallelism and a run is reproducible from its seed; XLA still dispatches to a few
+threads of its own, so a run meant to hold one core is pinned to it (``taskset -c N``, as
+scripts/train-policies and scripts/bench-learners do).
 """
 
 from __future__ import annotations
