@@ -9,8 +9,8 @@
 //! - `hybrid+vl` (§7.4): on `critical-mass-68kg` some noise seeds leave an estimate with which
 //!   the certainty-equivalence loop is unstable (module doc of `hybrid`, "Near the critical mass
 //!   with `vl`"). Checked against the closed-loop polynomial of the law on the nominal model,
-//!   with the default projection (the clamp) and with the P⁻¹-weighted one, which keeps it
-//!   stable on every seed.
+//!   with the clamp (`rls.projection_norm = "euclidean"`) and with the default P⁻¹-weighted
+//!   projection, which keeps it stable on every seed.
 
 use valveless_bench::bench::run_one;
 use valveless_bench::suite::Suite;
@@ -206,15 +206,16 @@ fn critical_mass_68kg_run(seed: u64, config: &serde_json::Value) -> CriticalMass
 
 #[test]
 fn hybrid_vl_with_the_clamp_hits_the_end_stop_only_after_its_estimate_makes_the_loop_unstable() {
-    // The module doc of `hybrid`, "Near the critical mass with `vl`": with the default projection
-    // (the clamp), on critical-mass-68kg the estimate of some noise seeds reaches the prior box's
+    // The module doc of `hybrid`, "Near the critical mass with `vl`": with the clamp instead of
+    // the default P⁻¹-weighted projection, on critical-mass-68kg the estimate of some noise seeds reaches the prior box's
     // bound |f| = b/2 as the rod accelerates out of the stall; â and b̂ then drift until the
     // certainty-equivalence loop on the nominal model, s² + c1·s + c0 with
     // c1 = a + (b/b̂)·(2p − â) and c0 = (b/b̂)·p², has c1 < 0: a real pole in the right half
     // plane. Seeds 2 and 11 do this and run into the top end stop after it; the others keep c1
     // above 4 1/s and no event.
     for seed in [1, 2, 3, 4, 5, 11] {
-        let run = critical_mass_68kg_run(seed, &serde_json::Value::Null);
+        let clamp = serde_json::json!({"hybrid": {"rls": {"projection_norm": "euclidean"}}});
+        let run = critical_mass_68kg_run(seed, &clamp);
         let (c1, a_hat, b_hat) = run.least_c1;
         let pole = if c1 < 0.0 {
             (-c1 + (c1 * c1 - 4.0 * run.c0).max(0.0).sqrt()) / 2.0
@@ -242,15 +243,14 @@ fn hybrid_vl_with_the_clamp_hits_the_end_stop_only_after_its_estimate_makes_the_
 
 #[test]
 fn hybrid_vl_with_the_weighted_projection_keeps_the_loop_stable_near_the_critical_mass() {
-    // The same scenario with `rls.projection_norm = "inverse-covariance"`: when f̂ reaches its
+    // The same scenario with the default `rls.projection_norm = "inverse-covariance"`: when f̂ reaches its
     // bound, the P⁻¹-weighted projection moves the correlated â and b̂ to the constrained fit
     // instead of leaving them to drift. No seed of 1–20 hits an end stop, and c1 of the loop
     // on the nominal model stays positive throughout, above 4 1/s (measured: ≥ 4.7 1/s), on
     // the seeds whose f̂ reaches the bound (2, 11 and 16) as on the others.
-    let config = serde_json::json!({"hybrid": {"rls": {"projection_norm": "inverse-covariance"}}});
     let mut on_bound = Vec::new();
     for seed in 1..=20 {
-        let run = critical_mass_68kg_run(seed, &config);
+        let run = critical_mass_68kg_run(seed, &serde_json::Value::Null);
         let (c1, a_hat, b_hat) = run.least_c1;
         println!(
             "seed {seed}: f̂ on the bound from {:?} s, least c1 {c1:.1} 1/s (â = {a_hat:.2}, \

@@ -9,16 +9,17 @@
 //! Fig. 7.9) and prints the numbers it asserts on. "Spread" is the standard deviation of an
 //! estimate over the last 20 s divided by the magnitude of its mean there.
 //!
-//! Measured with seed 1 (the scenario randomizes only the sensor noise; seeds 2 and 3 give the
-//! same figures to two digits, except the third-order loop's RMS error, 37 and 39 mm):
+//! Measured with seed 1 (the scenario randomizes only the sensor noise), with hybrid's default
+//! P⁻¹-weighted parameter projection (with the clamp the third-order spreads were 0.35–0.51
+//! and its own loop's RMS error 15.9 mm):
 //!
 //! | quantity | `hybrid` (n = 2) | third order (n = 3) |
 //! |---|---|---|
-//! | RMS tracking error, whole episode | 2.4 mm (`p`: 41.8 mm) | 15.9 mm (its own loop) |
-//! | spread over 40–60 s | â 0.009, b̂ 0.011, f̂ 0.060 | 0.35–0.51 (beside the n = 2 loop) |
-//! | mean \|prediction error\| within ±0.3 s of a reversal / elsewhere (40–60 s) | 6.2 | 2.5 |
-//! | the same with static and Coulomb friction removed from the plant | 1.1 | 0.4 |
-//! | spread with static and Coulomb friction removed | < 0.001 | 0.001 |
+//! | RMS tracking error, whole episode | 3.0 mm (`p`: 41.6 mm) | 7.1 mm (its own loop) |
+//! | spread over 40–60 s | â 0.007, b̂ 0.009, f̂ 0.049 | 0.12–0.13 (beside the n = 2 loop), 0.17–0.18 (its own) |
+//! | mean \|prediction error\| within ±0.3 s of a reversal / elsewhere (40–60 s) | 7.6 | 8.0 |
+//! | the same with static and Coulomb friction removed from the plant | 1.1 | |
+//! | spread with static and Coulomb friction removed | < 0.001 | < 0.001 |
 
 use valveless_bench::runner::run_episode;
 use valveless_bench::suite::Suite;
@@ -319,11 +320,16 @@ fn figs_7_25_7_26_third_order_does_not_converge_because_of_friction_on_reversal(
         "spread over 40–60 s: second order â, b̂, f̂ {second:.4?}; third order (mean, spread) of a1, a0, b, f {third:.4?}"
     );
     println!(
-        "least third-order spread / largest second-order spread = {:.1} (bound 3)",
+        "least third-order spread {least_third:.3} (bound 0.08) / largest second-order spread = {:.1} (bound 2)",
         least_third / worst_second
     );
-    assert!(least_third > 0.2, "third-order spreads {third:?}");
-    assert!(least_third > 3.0 * worst_second);
+    // Hybrid's default projection is P⁻¹-weighted: when an estimate leaves the prior's box it
+    // moves the correlated ones to the constrained fit instead of leaving them to drift, which
+    // narrows the third-order wander from 35–51% (the clamp) to about 12%. That is still no
+    // convergence: twice the widest second-order spread (f̂'s 5%; â and b̂ stay near 1%), and
+    // a hundred times what the same identifier reaches once friction is removed (part 3).
+    assert!(least_third > 0.08, "third-order spreads {third:?}");
+    assert!(least_third > 2.0 * worst_second);
 
     // 2. The identification error spikes at velocity reversals (windows of ±0.3 s around a
     //    sign change of the true rod velocity) for both models. Over the first, slow half the
@@ -356,20 +362,27 @@ fn figs_7_25_7_26_third_order_does_not_converge_because_of_friction_on_reversal(
     );
     assert!(ratio_second_smooth < 1.5);
     assert!(worst_third_smooth < 0.02);
+    assert!(
+        least_third > 4.0 * worst_third_smooth,
+        "friction is what keeps it from settling"
+    );
 
     // 4. The third-order model in its own loop: its estimates keep jumping and it tracks far
-    //    worse than the second-order `hybrid` (the thesis shows only the identification).
+    //    worse than the second-order `hybrid` (the thesis shows only the identification). The
+    //    P⁻¹-weighted projection holds its estimates nearer the constrained fit than the clamp
+    //    did (spreads 17–18% against 35–50%, RMS 7.1 mm against 15.9 mm), still well short of
+    //    the second-order loop.
     let periods = run(episode(1), "hybrid", serde_json::json!({"model_order": 3}), None);
     let last = last_20_s(&periods);
     let own = ["a1_hat", "a0_hat", "b_hat", "f_hat"].map(|name| mean_and_spread(last.iter().map(|p| p.get(name))).1);
     let rms_third = (periods.iter().map(|p| p.error_m.powi(2)).sum::<f64>() / periods.len() as f64).sqrt();
     let rms_second = rms_tracking_error_m(episode(1), "hybrid");
     println!(
-        "hybrid with model_order = 3: spreads a1, a0, b, f {own:.3?} (bound 0.2); RMS error {:.1} mm vs {:.1} mm for model_order = 2 (bound ×3)",
+        "hybrid with model_order = 3: spreads a1, a0, b, f {own:.3?} (bound 0.1); RMS error {:.1} mm vs {:.1} mm for model_order = 2 (bound ×2)",
         rms_third * 1e3,
         rms_second * 1e3
     );
     assert!(periods.iter().all(|p| p.get("b_hat") > 0.0));
-    assert!(own.iter().all(|&s| s > 0.2), "{own:?}");
-    assert!(rms_third > 3.0 * rms_second);
+    assert!(own.iter().all(|&s| s > 0.1), "{own:?}");
+    assert!(rms_third > 2.0 * rms_second);
 }

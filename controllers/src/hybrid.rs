@@ -92,12 +92,13 @@
 //! # On the testbed (benchmarks/tests/thesis_hybrid.rs)
 //!
 //! On the Fig. 7.19 episode (142.8 kg added, 50 Hz, sensor noise) the RMS tracking error is
-//! 2.4 mm against 41.8 mm for `p`; over the last 20 s â, b̂, f̂ settle at 3.93 1/s, 2.55 m/s²,
-//! −0.030 m/s² (within 3% of the plant's 1/τ_p, K/τ_p, −a·v_leak, and the same to four digits
-//! from a prior off by 2× in a and 2.5× in b) with spreads of 1%, 1% and 6%
-//! (Figs. 7.22–7.23). The third-order model does not settle
-//! (spreads 35–50%, Figs. 7.25–7.26); its errors, like the second-order model's, gather at
-//! velocity reversals, and without the plant's static and Coulomb friction both effects vanish.
+//! 3.0 mm against 41.6 mm for `p`; over the last 20 s â, b̂, f̂ settle at 3.94 1/s, 2.56 m/s²,
+//! −0.029 m/s² (within 3% of the plant's 1/τ_p, K/τ_p, −a·v_leak, and the same to four digits
+//! from a prior off by 2× in a and 2.5× in b) with spreads of 1%, 1% and 5%
+//! (Figs. 7.22–7.23). The third-order model does not settle (spreads 12–18%, Figs. 7.25–7.26;
+//! 35–50% with the clamp instead of the default projection); its errors, like the
+//! second-order model's, gather at velocity reversals, and without the plant's static and
+//! Coulomb friction both effects vanish.
 //!
 //! # Near the critical mass with `vl`
 //!
@@ -105,27 +106,24 @@
 //! polynomial s² + c1·s + c0 with c1 = a + (b/b̂)·(2p − â) and c0 = (b/b̂)·p²: the loop is stable
 //! only while â < 2p + a·b̂/b, for the law's term â·ẏ/b̂ feeds the velocity back positively.
 //!
-//! On `critical-mass-68kg` (83.2 kg total) `hybrid+vl` reaches the top end stop on 2 of the
-//! noise seeds 1–20 (2 and 11). The RLS starts at 0.7 s while its filters still hold the start
-//! of the extension, where the rod sticks until 0.62 s and the pump's flow leaves through the
-//! flow valves `vl` holds open at rest, and at 0.86 s f̂ reaches the bound −b/2 of the prior
-//! box. On the constant-speed extension that follows, ẏ, u and 1 are nearly collinear. The
-//! projection clamps f̂ and leaves P as it is, so every update moves â and b̂ by what f̂ cannot
-//! take, instead of to the constrained least-squares fit of the P⁻¹-weighted projection
-//! ([`crate::rls`], "Parameter projection"). â runs up to its bound 16 1/s and b̂ down to its
-//! bound 0.66 m/s²; at â = 12.6 1/s, c1 = −22 1/s (seed 11: −31 1/s), a closed-loop pole at
-//! +20 1/s (+30 1/s) on the nominal model. The demand goes to full displacement and the rod
-//! hits the stop 0.3 s after c1 turned negative. The seeds whose f̂ stays off the bound keep
-//! c1 ≥ 4.8 1/s. `hybrid` alone passes all 20 seeds there (it oscillates: the limit cycle near
-//! the critical mass that `vl` removes).
+//! With the clamp (`rls.projection_norm = "euclidean"`), on `critical-mass-68kg` (83.2 kg
+//! total) `hybrid+vl` reaches the top end stop on 2 of the noise seeds 1–20 (2 and 11). The
+//! RLS starts at 0.7 s while its filters still hold the start of the extension, where the rod
+//! sticks until 0.62 s and the pump's flow leaves through the flow valves `vl` holds open at
+//! rest, and at 0.86 s f̂ reaches the bound −b/2 of the prior box. On the constant-speed
+//! extension that follows, ẏ, u and 1 are nearly collinear. The clamp sets f̂ on its bound and
+//! leaves P as it is, so every update moves â and b̂ by what f̂ cannot take, instead of to the
+//! constrained least-squares fit of the P⁻¹-weighted projection ([`crate::rls`], "Parameter
+//! projection"). â runs up to its bound 16 1/s and b̂ down to its bound 0.66 m/s²; at
+//! â = 12.6 1/s, c1 = −22 1/s (seed 11: −31 1/s), a closed-loop pole at +20 1/s (+30 1/s) on
+//! the nominal model. The demand goes to full displacement and the rod hits the stop 0.3 s
+//! after c1 turned negative. `hybrid` alone passes all 20 seeds there (it oscillates: the limit
+//! cycle near the critical mass that `vl` removes).
 //!
-//! With `rls.projection_norm = "inverse-covariance"` (the P⁻¹-weighted projection) f̂ still
-//! reaches its bound on seeds 2, 11 and 16, but the projection moves â and b̂ with it to the
-//! constrained fit: no seed of 1–20 hits an end stop and c1 stays ≥ 4.7 1/s on all of them; on
-//! the `thesis-v1` leaderboard (5 seeds) `hybrid+vl` then has no failed run and scores 71.1
-//! instead of 70.1. It is not the default because the third-order identifier
-//! (`benchmarks/tests/thesis_hybrid.rs`, Figs. 7.25–7.26) then settles to spreads of 12%, below
-//! the 20% that test requires (35–50% with the clamp). Both checked in
+//! The default is therefore the P⁻¹-weighted projection (`"inverse-covariance"`), the thesis'
+//! parameter projection of §8.3 (3) in the norm of the least-squares fit: f̂ still reaches its
+//! bound on seeds 2, 11 and 16, but the projection moves â and b̂ with it to the constrained
+//! fit: no seed of 1–20 hits an end stop and c1 stays ≥ 4.7 1/s on all of them. Both checked in
 //! `benchmarks/tests/controller_failures.rs`.
 //!
 //! # Diagnostics
@@ -142,7 +140,7 @@
 //! `reference_bandwidth_hz`.
 
 use crate::dead_zone::DeadZoneInverse;
-use crate::rls::{Estimator, Projection, Rls, RlsConfig, RlsError, Update};
+use crate::rls::{Estimator, Projection, ProjectionNorm, Rls, RlsConfig, RlsError, Update};
 use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, PlantParams, Reference};
 use nalgebra::{Matrix3, Matrix5, Vector3};
 use serde::{Deserialize, Serialize};
@@ -193,9 +191,11 @@ impl From<ModelOrder> for u8 {
 
 /// Configuration of [`Hybrid`].
 ///
-/// Fields missing from `rls` take [`RlsConfig`]'s own defaults (square-root form, λ = 0.98,
-/// P(0) = 10³·I, trace limit 10⁴, no dead zone); hybrid uses them unchanged except `projection`,
-/// which, when absent, is the prior's box described in the module docs.
+/// Fields missing from `rls` take hybrid's default estimator: [`RlsConfig`]'s own defaults
+/// (square-root form, λ = 0.98, P(0) = 10³·I, trace limit 10⁴, no dead zone) except
+/// `projection_norm`, which is `"inverse-covariance"` (the P⁻¹-weighted projection, module docs
+/// "Near the critical mass with `vl`"), and `projection`, which, when absent, is the prior's box
+/// described in the module docs. An `rls` table that sets some fields keeps these for the others.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HybridConfig {
@@ -213,8 +213,11 @@ pub struct HybridConfig {
     /// of velocity noise (0.3% of the 0.05 m/s peak of the slow sine).
     pub velocity_filter_pole_rad_per_s: f64,
     /// The estimator ([`crate::rls`]): form, forgetting, P(0), covariance bound, dead zone,
-    /// projection (default: the prior's box). Default [`RlsConfig::default`] (λ = 0.98, 1 s of
-    /// data at 50 Hz, the forgetting of the §7.2 identification).
+    /// projection (default: the prior's box, in the P⁻¹-weighted norm). Default
+    /// [`RlsConfig::default`] (λ = 0.98, 1 s of data at 50 Hz, the forgetting of the §7.2
+    /// identification) with `projection_norm = "inverse-covariance"`; the fields given are
+    /// read over that default.
+    #[serde(deserialize_with = "rls_over_default")]
     pub rls: RlsConfig,
     /// F of the default projection box [nominal/F, nominal·F] for a_k and b [-]. Default 4.
     pub projection_factor: f64,
@@ -244,6 +247,33 @@ impl HybridConfig {
     }
 }
 
+/// Hybrid's default estimator: the thesis' parameter projection (§8.3 (3)) in the
+/// P⁻¹-weighted norm, which moves the parameters correlated with a clamped one to the
+/// constrained least-squares fit (module docs, "Near the critical mass with `vl`").
+fn default_rls() -> RlsConfig {
+    RlsConfig {
+        projection_norm: ProjectionNorm::InverseCovariance,
+        ..RlsConfig::default()
+    }
+}
+
+/// The `rls` table read over [`default_rls`], so that a table setting some fields keeps
+/// hybrid's projection norm for the others.
+fn rls_over_default<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<RlsConfig, D::Error> {
+    use serde::de::Error;
+    let given = serde_json::Value::deserialize(deserializer)?;
+    let serde_json::Value::Object(given) = given else {
+        return Err(D::Error::custom(format!(
+            "rls: expected a table of RLS settings, got {given}"
+        )));
+    };
+    let mut merged = serde_json::to_value(default_rls()).map_err(D::Error::custom)?;
+    if let Some(fields) = merged.as_object_mut() {
+        fields.extend(given);
+    }
+    serde_json::from_value(merged).map_err(D::Error::custom)
+}
+
 impl Default for HybridConfig {
     fn default() -> Self {
         Self {
@@ -251,7 +281,7 @@ impl Default for HybridConfig {
             error_pole_rad_per_s: 3.0,
             filter_pole_rad_per_s: 10.0,
             velocity_filter_pole_rad_per_s: 40.0,
-            rls: RlsConfig::default(),
+            rls: default_rls(),
             projection_factor: 4.0,
             activation_threshold: 0.01,
         }
@@ -1074,6 +1104,23 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(err.contains("forgetting"), "{err}");
+        // A partial `rls` table keeps hybrid's projection norm; an explicit one is taken.
+        let c: HybridConfig = serde_json::from_value(serde_json::json!({"rls": {"forgetting": 0.99}})).unwrap();
+        assert_eq!(
+            (c.rls.forgetting, c.rls.projection_norm),
+            (0.99, ProjectionNorm::InverseCovariance)
+        );
+        let c: HybridConfig =
+            serde_json::from_value(serde_json::json!({"rls": {"projection_norm": "euclidean"}})).unwrap();
+        assert_eq!(c.rls.projection_norm, ProjectionNorm::Euclidean);
+        let err = serde_json::from_value::<HybridConfig>(serde_json::json!({"rls": {"forgeting": 0.99}}))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown field `forgeting`"), "{err}");
+        let err = serde_json::from_value::<HybridConfig>(serde_json::json!({"rls": 3}))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("rls: expected a table"), "{err}");
         let c = crate::make("hybrid+vl", &prior, &serde_json::json!({"hybrid": {"model_order": 3}})).unwrap();
         assert_eq!(c.name(), "hybrid+vl");
         assert_eq!(c.config()["hybrid"]["model_order"], 3);
