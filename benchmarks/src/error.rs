@@ -186,6 +186,14 @@ pub enum BenchError {
         /// Why the episode stopped.
         failure: String,
     },
+    /// A recording that cannot be identified from, or a fit that failed (`valveless identify`).
+    #[error("{origin}: {reason}")]
+    Identify {
+        /// The recording (file name) or the stage that failed.
+        origin: String,
+        /// What is wrong, naming the signal, sample or parameter.
+        reason: String,
+    },
     /// A worker thread count the pool cannot start.
     #[error("--threads {threads}: {reason}")]
     Threads {

@@ -11,6 +11,7 @@
 //! - [`suite`]: benchmark suites as versioned data files;
 //! - [`plot`]: SVG plots (time series and the pressure plane);
 //! - [`export`]: an episode's trace as CSV or JSON (`valveless show --csv/--json`);
+//! - [`identify`]: a rig's parameters from a recorded run (`valveless identify`);
 //! - [`output`]: writing output files atomically;
 //! - [`error`]: the crate's one error type, [`BenchError`].
 
@@ -18,6 +19,7 @@ pub mod bench;
 pub mod criteria;
 pub mod error;
 pub mod export;
+pub mod identify;
 pub mod metrics;
 pub mod output;
 pub mod plot;

@@ -108,6 +108,26 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
     },
+    /// Identify a rig's parameters from a recorded run and write them as a preset file
+    /// (docs/identification.md).
+    Identify {
+        /// A candump log of the deployed loop (`valveless-controller --log`).
+        #[arg(long, value_name = "FILE")]
+        log: Option<PathBuf>,
+        /// A `valveless show --csv` trace of the run.
+        #[arg(long, value_name = "FILE")]
+        trace: Option<PathBuf>,
+        /// The preset to start from: a built-in name or a preset file.
+        #[arg(long, default_value = "testbed")]
+        preset: String,
+        /// Write the identified preset to this file.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Print every identified parameter ({name, value, unit, uncertainty}) and the fit's RMS
+        /// errors as JSON instead of the report.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// The seeds of `bench --seeds` ([`parse_seeds`]), never empty.
@@ -251,6 +271,23 @@ fn run(cli: Cli) -> Result<(), BenchError> {
             if markdown {
                 print!("\n{}", scenario_markdown(&rows));
             }
+            Ok(())
+        }
+        Command::Identify {
+            log,
+            trace,
+            preset,
+            out,
+            json,
+        } => {
+            let request = valveless_bench::identify::Request {
+                log,
+                trace,
+                preset,
+                out,
+                json,
+            };
+            print!("{}", valveless_bench::identify::run(&request)?);
             Ok(())
         }
         Command::Show {

@@ -24,7 +24,7 @@
 //! added_mass = { value = 142.8, unit = "kg", source = "Fig. 7.9: 7 weights of 20.4 kg" }
 //!
 //! [reference]                              # a ReferenceSpec: kind = hold|steps|two-sine|sweep|
-//! kind = "two-sine"                        #   random-segments
+//! kind = "two-sine"                        #   segments|random-segments
 //! center_m = 0.25
 //! amplitude_m = 0.1
 //! first_frequency_hz = 0.0795774715459477
@@ -64,6 +64,19 @@
 //! ```
 //!
 //! The [`Episode`] holds the drawn chain ([`ReferenceSpec::Segments`]), never the distribution.
+//! A file may give such a chain itself (`identify-excitation` does), each segment's parameters
+//! checked and its samples at the scenario's rate inside the stroke:
+//!
+//! ```toml
+//! [reference]
+//! kind = "segments"
+//! initial_m = 0.1
+//! segments = [
+//!     { kind = "hold", duration_s = 4.0 },
+//!     { kind = "step", duration_s = 8.0, target_m = 0.4, shaping = { natural_frequency_rad_per_s = 1.2, damping_ratio = 1.0 } },
+//!     { kind = "sweep", duration_s = 16.0, amplitude_m = 0.05, start_hz = 0.1, end_hz = 2.0 },
+//! ]
+//! ```
 //!
 //! A distribution is a number (fixed), `{ uniform = [low, high] }` or `{ choice = [a, b, …] }`.
 //! Keys of `[randomize]`: `added_mass_kg` or `moving_mass_kg` (total, at least the platform
@@ -119,7 +132,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{self, check_keys, fmt_num, join, number, require, show, string, table, wrong_type};
 use crate::error::{EnvError, Result};
 use crate::params::PlantParams;
-use crate::reference::{RandomSegments, ReferenceSpec, SetPoint, Shaping};
+use crate::reference::{RandomSegments, ReferenceSpec, Segment, SetPoint, Shaping};
 
 /// Highest control rate a scenario may ask for [Hz]: a period of at least one plant substep
 /// (0.575 ms at the default integrator) and some margin for finer substeps.
@@ -164,6 +177,11 @@ const SCENARIOS: &[(&str, &str, &str)] = &[
         "ch3-step-half-bulk",
         "env/scenarios/ch3-step-half-bulk.toml",
         include_str!("../scenarios/ch3-step-half-bulk.toml"),
+    ),
+    (
+        "identify-excitation",
+        "env/scenarios/identify-excitation.toml",
+        include_str!("../scenarios/identify-excitation.toml"),
     ),
 ];
 
@@ -494,7 +512,7 @@ const TOP_KEYS: &[&str] = &[
     "force_pulses",
 ];
 
-const REFERENCE_KINDS: &[&str] = &["hold", "steps", "two-sine", "sweep", "random-segments"];
+const REFERENCE_KINDS: &[&str] = &["hold", "steps", "two-sine", "sweep", "segments", "random-segments"];
 
 /// The ranges of a `random-segments` reference, each `[min, max]`.
 const RANDOM_SEGMENTS_RANGES: [&str; 6] = [
@@ -563,6 +581,7 @@ impl Scenario {
             "step-143kg",
             "ch3-step",
             "ch3-step-half-bulk",
+            "identify-excitation",
         ]
     }
 
@@ -769,6 +788,13 @@ impl Scenario {
         )?;
 
         let reference = reference(require(doc, "reference", origin, "")?, origin, &nominal)?;
+        check_segments_inside(
+            &reference,
+            origin,
+            nominal.cylinder.stroke_m,
+            1.0 / control_rate_hz,
+            (duration_s * control_rate_hz).round() as usize,
+        )?;
         let randomize = match doc.get("randomize") {
             Some(v) => randomization(table(v, origin, "randomize")?, origin, &nominal)?,
             None => Randomization::default(),
@@ -1377,13 +1403,77 @@ fn check_reference(spec: &ReferenceSpec, origin: &str, stroke_m: f64) -> Result<
             at_least("reference.sine_amplitude_m[0]", sine_amplitude_m[0], 0.0, false)?;
             at_least("reference.sweep_end_hz[0]", sweep_end_hz[0], 0.0, false)
         }
-        // Drawn from `random-segments`; not a kind a file may give (REFERENCE_KINDS).
-        ReferenceSpec::Segments { .. } => Err(invalid(
+        ReferenceSpec::Segments { initial_m, segments } => {
+            inside("reference.initial_m", *initial_m)?;
+            for (k, segment) in segments.iter().enumerate() {
+                let field = |key: &str| format!("reference.segments[{k}].{key}");
+                at_least(&field("duration_s"), segment.duration_s(), 0.0, true)?;
+                match *segment {
+                    Segment::Hold { .. } => {}
+                    Segment::Step { target_m, shaping, .. } => {
+                        inside(&field("target_m"), target_m)?;
+                        at_least(
+                            &field("shaping.natural_frequency_rad_per_s"),
+                            shaping.natural_frequency_rad_per_s,
+                            0.0,
+                            true,
+                        )?;
+                        at_least(&field("shaping.damping_ratio"), shaping.damping_ratio, 0.0, true)?;
+                    }
+                    Segment::Sine {
+                        amplitude_m,
+                        frequency_hz,
+                        ..
+                    } => {
+                        at_least(&field("amplitude_m"), amplitude_m, 0.0, false)?;
+                        at_least(&field("frequency_hz"), frequency_hz, 0.0, false)?;
+                    }
+                    Segment::Sweep {
+                        amplitude_m,
+                        start_hz,
+                        end_hz,
+                        ..
+                    } => {
+                        at_least(&field("amplitude_m"), amplitude_m, 0.0, false)?;
+                        at_least(&field("start_hz"), start_hz, 0.0, false)?;
+                        at_least(&field("end_hz"), end_hz, 0.0, false)?;
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+/// A chain of segments starts each where the last ended, so whether it stays inside the stroke
+/// shows only on its samples at the scenario's rate: the first sample outside names its time.
+fn check_segments_inside(
+    spec: &ReferenceSpec,
+    origin: &str,
+    stroke_m: f64,
+    period_s: f64,
+    periods: usize,
+) -> Result<()> {
+    if !matches!(spec, ReferenceSpec::Segments { .. }) {
+        return Ok(());
+    }
+    let trajectory = crate::reference::ReferenceTrajectory::generate(spec, period_s, periods);
+    match trajectory
+        .samples()
+        .iter()
+        .enumerate()
+        .find(|(_, r)| !(0.0..=stroke_m).contains(&r.position_m))
+    {
+        Some((k, r)) => Err(invalid(
             origin,
-            "reference.kind",
-            "\"segments\"".to_owned(),
-            "is the drawn form of random-segments, not read from scenario files",
+            "reference.segments",
+            format!("{} m at t = {} s", fmt_num(r.position_m), fmt_num(k as f64 * period_s)),
+            &format!(
+                "the chain must stay in [0, {}] m, the stroke of the preset",
+                fmt_num(stroke_m)
+            ),
         )),
+        None => Ok(()),
     }
 }
 
@@ -1413,6 +1503,49 @@ mod tests {
         }
         let err = Scenario::builtin("nope").unwrap_err().to_string();
         assert!(err.contains("extend-retract, randomized, motor-speed-step"), "{err}");
+    }
+
+    #[test]
+    fn a_file_may_give_a_chain_of_segments_that_stays_inside_the_stroke() {
+        let text = |segments: &str| {
+            format!(
+                "name = \"chain\"\ndescription = \"d\"\nthesis = \"t\"\npreset = \"testbed\"\n\
+                 control_rate_hz = 50.0\nduration_s = 10.0\ninitial_position_m = 0.1\n[reference]\n\
+                 kind = \"segments\"\ninitial_m = 0.1\nsegments = [{segments}]\n"
+            )
+        };
+        let ok = Scenario::from_toml_str(
+            &text(
+                r#"{ kind = "hold", duration_s = 1.0 }, { kind = "sweep", duration_s = 4.0, amplitude_m = 0.05, start_hz = 0.1, end_hz = 1.0 }"#,
+            ),
+            "chain.toml",
+        );
+        assert!(ok.is_ok(), "{ok:?}");
+        // A sweep from 0.1 m with 0.2 m amplitude leaves the stroke below 0.
+        let e = Scenario::from_toml_str(
+            &text(r#"{ kind = "sweep", duration_s = 4.0, amplitude_m = 0.2, start_hz = 0.1, end_hz = 1.0 }"#),
+            "chain.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("reference.segments") && e.contains("must stay in [0, 0.508] m"),
+            "{e}"
+        );
+        let e = Scenario::from_toml_str(&text(r#"{ kind = "hold", duration_s = 0.0 }"#), "chain.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("reference.segments[0].duration_s") && e.contains("must be > 0"),
+            "{e}"
+        );
+        let e = Scenario::from_toml_str(
+            &text(r#"{ kind = "step", duration_s = 1.0, target_m = 0.9, shaping = { natural_frequency_rad_per_s = 2.0, damping_ratio = 1.0 } }"#),
+            "chain.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("reference.segments[0].target_m"), "{e}");
     }
 
     #[test]
