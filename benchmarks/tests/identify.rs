@@ -49,48 +49,47 @@ fn off(id: &Identification, name: &str, truth: f64) -> f64 {
 fn a_drawn_rig_is_recovered_from_its_trace_within_the_targets() {
     let scenario = drawn_rig(RANDOMIZE);
     let testbed = config::preset("testbed").unwrap();
-    for seed in [7] {
-        let (csv, truth) = record(&scenario, seed);
-        let recording = Recording::from_trace_csv(&csv, "rig.csv").unwrap();
-        let id = identify::identify(&recording, &testbed, "testbed").unwrap();
-        let nominal = &testbed;
-        let mass = off(&id, "moving_mass_kg", truth.load.moving_mass_kg());
-        let beta = off(
-            &id,
-            "bulk_modulus_scale",
-            truth.fluid.bulk_modulus_pa / nominal.fluid.bulk_modulus_pa,
-        );
-        let tau = off(&id, "pump_time_constant_s", truth.pump.time_constant_s);
-        let friction = off(
-            &id,
-            "friction_scale",
-            truth.friction.coulomb_friction_n / nominal.friction.coulomb_friction_n,
-        );
-        let report = id.report(&testbed);
-        assert!(mass < 0.05, "seed {seed}: mass off by {mass:.3}\n{report}");
-        assert!(beta < 0.15, "seed {seed}: β scale off by {beta:.3}\n{report}");
-        assert!(tau < 0.15, "seed {seed}: τ_p off by {tau:.3}\n{report}");
-        assert!(friction < 0.25, "seed {seed}: friction off by {friction:.3}\n{report}");
-        assert_eq!(
-            value(&id, "delay_periods"),
-            f64::from(truth.sensors.delay_periods),
-            "seed {seed}\n{report}"
-        );
-        // The identified plant replays the record far better than the preset does.
-        assert!(id.fit.rms_position_m < 0.2 * id.fit.preset_rms_position_m, "{report}");
+    let seed = 7;
+    let (csv, truth) = record(&scenario, seed);
+    let recording = Recording::from_trace_csv(&csv, "rig.csv").unwrap();
+    let id = identify::identify(&recording, &testbed, "testbed").unwrap();
+    let nominal = &testbed;
+    let mass = off(&id, "moving_mass_kg", truth.load.moving_mass_kg());
+    let beta = off(
+        &id,
+        "bulk_modulus_scale",
+        truth.fluid.bulk_modulus_pa / nominal.fluid.bulk_modulus_pa,
+    );
+    let tau = off(&id, "pump_time_constant_s", truth.pump.time_constant_s);
+    let friction = off(
+        &id,
+        "friction_scale",
+        truth.friction.coulomb_friction_n / nominal.friction.coulomb_friction_n,
+    );
+    let report = id.report(&testbed);
+    assert!(mass < 0.05, "seed {seed}: mass off by {mass:.3}\n{report}");
+    assert!(beta < 0.15, "seed {seed}: β scale off by {beta:.3}\n{report}");
+    assert!(tau < 0.15, "seed {seed}: τ_p off by {tau:.3}\n{report}");
+    assert!(friction < 0.25, "seed {seed}: friction off by {friction:.3}\n{report}");
+    assert_eq!(
+        value(&id, "delay_periods"),
+        f64::from(truth.sensors.delay_periods),
+        "seed {seed}\n{report}"
+    );
+    // The identified plant replays the record far better than the preset does.
+    assert!(id.fit.rms_position_m < 0.2 * id.fit.preset_rms_position_m, "{report}");
 
-        // The preset file loads and holds the identified plant.
-        let text = preset_file::preset_text(&id, config::preset_text("testbed").unwrap(), "testbed").unwrap();
-        let written = config::parse_preset(&text, "rig.toml").unwrap();
-        assert_eq!(written, id.params);
-        let (_, sources) = config::parse_preset_with_sources(&text, "rig.toml").unwrap();
-        let tau_source = sources.iter().find(|s| s.field == "pump.time_constant").unwrap();
-        assert!(
-            tau_source.source.starts_with("identified from rig.csv") && tau_source.source.contains(" ± "),
-            "{}",
-            tau_source.source
-        );
-    }
+    // The preset file loads and holds the identified plant.
+    let text = preset_file::preset_text(&id, config::preset_text("testbed").unwrap(), "testbed").unwrap();
+    let written = config::parse_preset(&text, "rig.toml").unwrap();
+    assert_eq!(written, id.params);
+    let (_, sources) = config::parse_preset_with_sources(&text, "rig.toml").unwrap();
+    let tau_source = sources.iter().find(|s| s.field == "pump.time_constant").unwrap();
+    assert!(
+        tau_source.source.starts_with("identified from rig.csv") && tau_source.source.contains(" ± "),
+        "{}",
+        tau_source.source
+    );
 }
 
 #[test]

@@ -374,8 +374,9 @@ fn bad_ranges_name_the_file_the_field_and_the_value() {
             ],
         ),
         (
+            // A chain written out (`segments`) has none of the distribution's ranges.
             with("kind = \"random-segments\"", "kind = \"segments\""),
-            vec!["`reference.kind` = \"segments\"", "random-segments"],
+            vec!["unknown field `reference.position_range_m`"],
         ),
     ];
     for (text, parts) in cases {
