@@ -23,6 +23,7 @@ pub mod identify;
 pub mod metrics;
 pub mod output;
 pub mod plot;
+pub mod regions;
 pub mod reproduce;
 pub mod runner;
 pub mod suite;

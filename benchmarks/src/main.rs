@@ -10,6 +10,7 @@ use valveless_bench::bench::{
 };
 use valveless_bench::export::EpisodeTable;
 use valveless_bench::plot::write_episode_svgs;
+use valveless_bench::regions::{FIGURES, figure_to_json, format_figure, reproduce_figure, write_figure_svgs};
 use valveless_bench::reproduce::{REPRODUCTIONS, format_table, reproduce, to_json};
 use valveless_bench::suite::Suite;
 
@@ -26,7 +27,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Reproduce a thesis table (table-5.2, table-5.3) and print it beside the thesis values.
+    /// Reproduce a thesis table (table-5.2, table-5.3) beside the thesis values, or the working
+    /// regions of §4.2 (fig-4.10, fig-4.11, fig-4.12) on each circuit.
     Reproduce {
         /// Which reproduction, or `all`.
         name: String,
@@ -153,11 +155,15 @@ fn run(cli: Cli) -> Result<(), BenchError> {
     match cli.command {
         Command::Reproduce { name, json, plot, seed } => {
             let names: Vec<&str> = if name == "all" {
-                REPRODUCTIONS.to_vec()
+                REPRODUCTIONS.iter().chain(&FIGURES).copied().collect()
             } else {
                 vec![name.as_str()]
             };
             for name in names {
+                if name.starts_with("fig-") {
+                    reproduce_working_regions(name, json, plot.as_deref(), seed)?;
+                    continue;
+                }
                 let r = reproduce(name, seed)?;
                 if json {
                     println!("{}", to_json(&r));
@@ -388,6 +394,20 @@ fn show_episode(
             &format!("{} on {} (seed {seed})", controller, s.name),
         )
         .map_err(|e| BenchError::io(dir, "write plots", e))?;
+    }
+    Ok(())
+}
+
+/// `valveless reproduce fig-4.1x`: the working regions of §4.2 ([`valveless_bench::regions`]).
+fn reproduce_working_regions(name: &str, json: bool, plot: Option<&Path>, seed: u64) -> Result<(), BenchError> {
+    let r = reproduce_figure(name, seed)?;
+    if json {
+        println!("{}", figure_to_json(&r));
+    } else {
+        println!("{}", format_figure(&r));
+    }
+    if let Some(dir) = plot {
+        write_figure_svgs(&r, dir).map_err(|e| BenchError::io(dir, "write plots", e))?;
     }
     Ok(())
 }

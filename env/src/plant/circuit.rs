@@ -389,6 +389,38 @@ impl Circuit {
     }
 }
 
+/// The lines the logic of `params`' circuit connects to the charge line at the gauge pressures
+/// (p_a, p_b), by the analytic working regions of §4.2 (cracking pressures zero, valve dynamics
+/// neglected, a P.O. valve open as soon as its condition holds): [line A, line B]. On the P.O.
+/// circuits line B open is region I of Figs. 4.10–4.11, line A open region II, both I ∩ II,
+/// neither III; on the shuttle circuit (Fig. 4.12) line B open is I, line A open I', neither N
+/// (p_a = p_b). Hewett's valve has the shuttle's regions (at p_a = p_b it keeps its position).
+pub fn analytic_charge_ports(params: &PlantParams, pa: f64, pb: f64) -> [bool; 2] {
+    let v = &params.valves;
+    match v.circuit {
+        CircuitKind::Shuttle | CircuitKind::Hewett => [pa < pb, pa > pb],
+        CircuitKind::PoIdeal => [pb > v.po_reference_pressure_pa, pa > v.po_reference_pressure_pa],
+        CircuitKind::PoCommon => {
+            let (alpha, p0) = (v.po_pilot_area_ratio, v.charge_pressure_pa);
+            [pb - pa / alpha > p0, pa - pb / alpha > p0]
+        }
+    }
+}
+
+impl Circuit {
+    /// How far the valve in the shuttle's place opens line A and B to the charge line at state
+    /// `s`, each in [0, 1].
+    pub fn charge_openings(&self, s: &super::PlantState) -> [f64; 2] {
+        let g = self.shuttle_conductances(s.shuttle_spool, s.pressure_a_pa, s.pressure_b_pa, false);
+        let on = if self.kind.pilot_operated() {
+            self.po_on_conductance
+        } else {
+            self.shuttle_on_conductance
+        };
+        g.map(|g| g / on)
+    }
+}
+
 /// `x.clamp(lo, hi)` for `lo ≤ hi`, NaN staying NaN, without the checks of [`f64::clamp`]. Each
 /// selection keeps `x` when the comparison fails, so it compiles to one branch-free max/min
 /// instruction that passes a NaN on.

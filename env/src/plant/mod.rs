@@ -30,7 +30,7 @@ mod semi_implicit;
 #[cfg(test)]
 mod tests;
 
-pub use circuit::Flows;
+pub use circuit::{Flows, analytic_charge_ports};
 pub use energy::EnergyAccount;
 
 use circuit::Circuit;
@@ -358,6 +358,12 @@ impl Plant {
     /// model is on, see [`crate::params::FluidParams::entrained_air_drop`]).
     pub fn bulk_modulus_pa(&self, p: f64) -> f64 {
         self.circuit.bulk_modulus_pa(p)
+    }
+
+    /// How far the valve in the shuttle's place (the shuttle, Hewett's valve or the P.O. valves)
+    /// opens line A and B to the charge line at state `s`, each in [0, 1].
+    pub fn charge_openings(&self, s: &PlantState) -> [f64; 2] {
+        self.circuit.charge_openings(s)
     }
 
     /// All flows at state `s` (DESIGN §2.2).
