@@ -1168,6 +1168,104 @@ mod tests {
         }
     }
 
+    /// A device that opens, then refuses every send from `fails_at` on; with `sensors`, it
+    /// delivers a period of valid sensor frames every 20 ms until then.
+    struct Flaky {
+        fails_at: Instant,
+        sensors: Option<(Encoder, Instant)>,
+        pending: Vec<Frame>,
+        losses: std::sync::Arc<std::sync::Mutex<Vec<Instant>>>,
+        lost: bool,
+    }
+
+    impl Bus for Flaky {
+        fn send(&mut self, _: &Frame) -> Result<(), BusError> {
+            if Instant::now() < self.fails_at {
+                return Ok(());
+            }
+            if !std::mem::replace(&mut self.lost, true) {
+                self.losses.lock().unwrap().push(Instant::now());
+            }
+            Err(BusError::Io {
+                bus: "flaky".into(),
+                source: std::io::Error::new(std::io::ErrorKind::WouldBlock, "not taking data"),
+            })
+        }
+        fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, BusError> {
+            if let Some((encoder, next)) = self.sensors.as_mut() {
+                if Instant::now() >= *next && Instant::now() < self.fails_at {
+                    *next += Duration::from_millis(20);
+                    self.pending.extend(sensors(encoder, 0.1));
+                }
+            }
+            if let Some(frame) = self.pending.pop() {
+                return Ok(Some(frame));
+            }
+            std::thread::sleep(timeout.min(Duration::from_millis(1)));
+            Ok(None)
+        }
+        fn describe(&self) -> String {
+            "flaky".into()
+        }
+    }
+
+    #[test]
+    fn the_back_off_doubles_across_opens_and_restarts_only_after_a_connection_carried_traffic() {
+        use std::sync::{Arc, Mutex};
+        let (opens, losses) = (Arc::new(Mutex::new(Vec::new())), Arc::new(Mutex::new(Vec::new())));
+        let stop = Arc::new(AtomicBool::new(false));
+        let controller = std::thread::spawn({
+            let (opens, losses, stop) = (Arc::clone(&opens), Arc::clone(&losses), Arc::clone(&stop));
+            move || {
+                // Connections 0…3 and 5 fail 30 ms after opening, with no traffic; connection 4
+                // carries valid sensor frames for 0.6 s, longer than the longest wait.
+                let mut open = || {
+                    let mut opens = opens.lock().unwrap();
+                    let now = Instant::now();
+                    opens.push(now);
+                    let traffic = opens.len() == 5;
+                    let up = Duration::from_millis(if traffic { 600 } else { 30 });
+                    Ok(Box::new(Flaky {
+                        fails_at: now + up,
+                        sensors: traffic.then(|| (Encoder::new(NodeIds::default()), now)),
+                        pending: Vec::new(),
+                        losses: Arc::clone(&losses),
+                        lost: false,
+                    }) as Box<dyn Bus>)
+                };
+                let mut l = pd_loop();
+                l.settings.reconnect = ReconnectConfig {
+                    initial_backoff_ms: 50,
+                    max_backoff_ms: 400,
+                };
+                l.run(&mut open, None, &stop).unwrap()
+            }
+        });
+        while opens.lock().unwrap().len() < 7 {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        stop.store(true, Ordering::Relaxed);
+        let summary = controller.join().unwrap();
+        let (opens, losses) = (opens.lock().unwrap().clone(), losses.lock().unwrap().clone());
+        let waits_ms: Vec<f64> = losses
+            .iter()
+            .zip(&opens[1..])
+            .map(|(lost, opened)| opened.duration_since(*lost).as_secs_f64() * 1e3)
+            .collect();
+        println!("waits between a loss and the next open: {waits_ms:.0?} ms");
+        for (k, (&wait, expected)) in waits_ms
+            .iter()
+            .zip([50.0, 100.0, 200.0, 400.0, 50.0, 100.0])
+            .enumerate()
+        {
+            assert!(
+                wait >= expected - 1.0 && wait < expected + 40.0,
+                "wait {k}: {wait:.1} ms, expected {expected} ms ({waits_ms:.0?})"
+            );
+        }
+        assert!(summary.reconnects >= 6);
+    }
+
     #[test]
     fn a_lost_transport_sends_safe_then_the_loop_reconnects_and_recovers() {
         use crate::bus::memory::{MemoryBus, pair};

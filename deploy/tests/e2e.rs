@@ -646,16 +646,23 @@ fn a_killed_controller_leaves_the_pump_driver_in_its_own_safe_state_within_the_t
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-#[test]
-fn a_stopped_controller_re_enters_through_init_and_the_driver_follows_again_after_a_valid_run() {
+/// The pair on the step (the plant for 6 s, the controller for 5 s) with the plant (or the
+/// controller) stopped by SIGSTOP from 2 s to 3 s: their summaries, plant's first.
+fn one_stopped_for_a_second(stop_the_plant: bool) -> (Value, Value) {
     let (plant_bus, controller_bus) = buses();
     let p = plant(&plant_bus, 6.0, "", &[]);
     let c = controller(&controller_bus, 5.0, &[]);
+    let stopped = if stop_the_plant { &p } else { &c };
     std::thread::sleep(Duration::from_millis(2000));
-    signal(&c, "-STOP");
+    signal(stopped, "-STOP");
     std::thread::sleep(Duration::from_millis(1000));
-    signal(&c, "-CONT");
-    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    signal(stopped, "-CONT");
+    (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)))
+}
+
+#[test]
+fn a_stopped_controller_re_enters_through_init_and_the_driver_follows_again_after_a_valid_run() {
+    let (p, c) = one_stopped_for_a_second(false);
     let t = transitions(&c);
     assert_eq!(
         &t[..3],
@@ -694,14 +701,7 @@ fn a_stopped_controller_re_enters_through_init_and_the_driver_follows_again_afte
 
 #[test]
 fn a_backlog_flushed_by_a_stopped_plant_does_not_meet_the_recovery_span() {
-    let (plant_bus, controller_bus) = buses();
-    let p = plant(&plant_bus, 6.0, "", &[]);
-    let c = controller(&controller_bus, 5.0, &[]);
-    std::thread::sleep(Duration::from_millis(2000));
-    signal(&p, "-STOP");
-    std::thread::sleep(Duration::from_millis(1000));
-    signal(&p, "-CONT");
-    let (p, c) = (summary(p, Duration::from_secs(30)), summary(c, Duration::from_secs(30)));
+    let (p, c) = one_stopped_for_a_second(true);
     let t = transitions(&c);
     assert_eq!(
         &t[..3],
