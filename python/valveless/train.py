@@ -250,11 +250,14 @@ def train(
     config: Mapping[str, Any], *, timesteps: int, seed: int, out: Path, threads: int = 1,
     progress: bool = True, tensorboard: str | None = None, command: str = "",
     on_evaluation: Callable[[Mapping[str, Any], Mapping[str, Any]], None] | None = None,
+    on_step: Callable[[Callable[[Path], None]], bool] | None = None,
 ) -> dict[str, Any]:
     """Trains, evaluates and exports; returns the summary written to ``curves.json``.
     ``command`` is recorded in the manifest (how the run was started). ``on_evaluation(point,
     best)`` is called after each evaluation, once ``out`` holds its files (a sweep reports the
-    score from there). The learner is ``config["backend"]`` (:mod:`valveless.training`)."""
+    score from there). ``on_step(snapshot)`` is called after every batch step; ``snapshot(dir)``
+    exports the current actor (not the best) to ``dir``, and returning False ends the training
+    (with its last evaluation, as at the end of the budget). The learner is ``config["backend"]`` (:mod:`valveless.training`)."""
     algo = config["algorithm"]
     backend_name = config.get("backend", training.DEFAULT_BACKEND)
     backend = training.backend(backend_name)
@@ -327,12 +330,17 @@ def train(
             golden_observations=golden,
         )
 
-    def checkpoint() -> None:
-        nonlocal best
+    def golden() -> np.ndarray:
         # Golden inputs: the batch's current raw observations and the all-zero observation.
         raw = np.asarray(normalized.get_original_obs(), dtype=np.float32)[:8]
-        golden = np.concatenate([raw, np.zeros((1, raw.shape[1]), np.float32)])
-        export_to(candidate, golden)
+        return np.concatenate([raw, np.zeros((1, raw.shape[1]), np.float32)])
+
+    def snapshot(directory: Path) -> None:
+        export_to(directory, golden())
+
+    def checkpoint() -> None:
+        nonlocal best
+        export_to(candidate, golden())
         result = evaluate(candidate, config["eval"])
         returns = [e["r"] for e in model.ep_info_buffer] if model.ep_info_buffer else []
         point = {
@@ -375,7 +383,7 @@ def train(
             if self.num_timesteps >= self.next_at:
                 self.next_at += every
                 checkpoint()
-            return True
+            return on_step is None or on_step(snapshot) is not False
 
     (out / "config.toml").write_text(_toml_of(portable(config)))
     model.learn(total_timesteps=timesteps, callback=Evaluation(), progress_bar=progress)

@@ -226,3 +226,35 @@ def test_the_version_check_names_each_library_that_differs_from_the_training(tmp
     assert check.main(["--strict", str(tmp_path / "same")]) == 0
     assert check.main(["--strict", str(tmp_path / "missing")]) == 1
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_time_to_policy_scores_snapshots_at_its_marks_against_the_baselines(tmp_path):
+    """A short run: snapshots at wall-clock marks on the training's own core, each scored on
+    thesis-v1 seeds 101…105 beside adaptive+vl and hybrid+vl, the first passes reported."""
+    import subprocess
+    import sys
+
+    config = short_config(tmp_path, "ppo")
+    out, report = tmp_path / "ttp", tmp_path / "ttp.json"
+    run = subprocess.run([sys.executable, str(ROOT / "scripts/time-to-policy"), "ppo", "--config", str(config),
+                          "--marks", "4,8", "--out", str(out), "--json", str(report)],
+                         capture_output=True, text=True, check=False, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    result = json.loads(report.read_text())
+    assert set(result["baselines"]) == {"adaptive+vl", "hybrid+vl"}
+    assert result["seeds"] == [101, 102, 103, 104, 105] and result["suite"] == "thesis-v1"
+    points = result["points"]
+    assert points and points[-1]["mark_s"] == 8
+    assert sorted(m for p in points for m in p["passed_marks_s"]) == [4, 8], "every mark, once"
+    for point in points:
+        assert point["training_s"] >= point["mark_s"]
+        assert 0 <= point["current_score"] <= 100
+        manifest = policy.read_manifest(point["current"])
+        assert manifest["training"]["trained_timesteps"] == point["timesteps"] > 0
+    assert len(result["summary"]) == 4
+    for spec, baseline in result["baselines"].items():
+        assert f"{spec}: {baseline['score']:.1f}" in run.stdout
+    assert "| mark s |" in run.stdout
+    with pytest.raises(subprocess.CalledProcessError):
+        subprocess.run([sys.executable, str(ROOT / "scripts/time-to-policy"), "ppo", "--config", str(config),
+                        "--out", str(out)], capture_output=True, check=True, timeout=60)
