@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import valveless
-from valveless import _core, controllers, policy, train
+from valveless import _core, controllers, policy, train, training
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,18 +52,22 @@ def test_a_short_training_run_exports_a_policy_that_rust_runs_like_sb3(tmp_path,
     assert curves["curves"] and curves["best"]["score"] >= 0
     assert (out / "curves.svg").read_text().startswith("<svg")
 
-    # The benchmark runs it (the same code as `valveless bench`, loading and checking the export).
+    assert_policy_runs_like_its_model(out, "sb3", algo)
+
+
+def assert_policy_runs_like_its_model(out, backend, algo, steps=300):
+    """The benchmark runs the export ``out`` (the same code as `valveless bench`, loading it and
+    checking its golden vectors); from Python through the Controller trait it gives bitwise the
+    benchmark's commands, and the actions the trained model (SB3's or SBX's, reloaded from its
+    checkpoint) takes on the env's observations within float32 rounding."""
     spec = f"policy:{out}"
     bench = _core.bench_run("step", spec, 1, suite="thesis-v1")
     assert bench["result"]["controller"] == spec
     assert len(bench["trace"]["pump_current_ma"]) == 750
 
-    # From Python through the Controller trait: bitwise the benchmark's commands, and the actions
-    # stable-baselines3 takes on the env's observations within float32 rounding.
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.vec_env import VecNormalize
 
-    model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(out / "checkpoints/best_model.zip", device="cpu")
+    model = training.backend(backend).load_model(algo, out / "checkpoints/best_model.zip")
     stats = VecNormalize.load(str(out / "checkpoints/best_vecnormalize.pkl"), _DummyVec(model))
     # Run to the end like the benchmark (an untrained policy may hit an end stop).
     env = gymnasium.make("valveless/SingleRod-v0", scenario="step", suite="thesis-v1",
@@ -72,13 +76,13 @@ def test_a_short_training_run_exports_a_policy_that_rust_runs_like_sb3(tmp_path,
     obs, _ = env.reset(seed=1)
     c.reset()
     commands, gaps = [], []
-    for _ in range(300):
+    for _ in range(steps):
         command = c.act(obs)
-        sb3_action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
-        gaps.append(abs(float(env.unwrapped.action_of(command)[0]) - float(sb3_action[0, 0])))
+        model_action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
+        gaps.append(abs(float(env.unwrapped.action_of(command)[0]) - float(model_action[0, 0])))
         commands.append(command.pump_current_ma)
         obs, *_ = env.step(command)
-    np.testing.assert_array_equal(commands, bench["trace"]["pump_current_ma"][:300])
+    np.testing.assert_array_equal(commands, bench["trace"]["pump_current_ma"][:steps])
     assert max(gaps) < 1e-4, max(gaps)
 
 

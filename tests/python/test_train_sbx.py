@@ -5,12 +5,11 @@ CrossQ's batch renormalization folded into the exported layers; reproducible fro
 
 import json
 
-import gymnasium
 import numpy as np
 import pytest
 
-from valveless import _core, controllers, policy, train, training
-from test_train import _DummyVec, short_config
+from valveless import _core, policy, train, training
+from test_train import assert_policy_runs_like_its_model, short_config
 
 SECTIONS = {"sac": "sac", "tqc": "sac", "crossq": "sac", "droq": "sac", "td3": "sac", "ppo": "ppo"}
 
@@ -42,30 +41,7 @@ def test_a_short_sbx_run_exports_a_policy_that_rust_runs_like_jax(tmp_path, algo
     assert {"sbx", "jax", "jaxlib", "flax", "optax"} <= set(manifest["training"]["versions"])
     assert manifest["network"]["layers"] == [[14, 64], [64, 64], [64, 1]], "the same layout as SB3's"
     assert manifest["action"]["squash"] == ("clip" if algo == "ppo" else "tanh")
-
-    spec = f"policy:{out}"
-    bench = _core.bench_run("step", spec, 1, suite="thesis-v1")  # loads it, checking the golden vectors
-    assert bench["result"]["controller"] == spec
-    assert len(bench["trace"]["pump_current_ma"]) == 750
-
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    model = training.backend("sbx").load_model(algo, out / "checkpoints/best_model.zip")
-    stats = VecNormalize.load(str(out / "checkpoints/best_vecnormalize.pkl"), _DummyVec(model))
-    env = gymnasium.make("valveless/SingleRod-v0", scenario="step", suite="thesis-v1",
-                         pump_action="displacement", terminate_on_safety_event=False)
-    c = controllers.make(spec, env)
-    obs, _ = env.reset(seed=1)
-    c.reset()
-    commands, gaps = [], []
-    for _ in range(200):
-        command = c.act(obs)
-        jax_action, _ = model.predict(stats.normalize_obs(obs[None]), deterministic=True)
-        gaps.append(abs(float(env.unwrapped.action_of(command)[0]) - float(jax_action[0, 0])))
-        commands.append(command.pump_current_ma)
-        obs, *_ = env.step(command)
-    np.testing.assert_array_equal(commands, bench["trace"]["pump_current_ma"][:200])
-    assert max(gaps) < 1e-4, max(gaps)
+    assert_policy_runs_like_its_model(out, "sbx", algo, steps=200)
 
 
 def test_crossq_batch_renormalization_is_folded_into_the_exported_layers(tmp_path):
