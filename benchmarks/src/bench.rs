@@ -107,7 +107,8 @@ pub struct Results {
     pub suite: SuiteInfo,
     /// The seeds of every (controller, scenario).
     pub seeds: Vec<u64>,
-    /// Preset of each scenario, in suite order.
+    /// Preset of each scenario, in suite order: a built-in name, or a file's path (with its
+    /// FNV-1a checksum when the whole suite ran on it, `valveless bench --preset FILE`).
     pub presets: Vec<(String, String)>,
     /// Every run.
     pub runs: Vec<RunResult>,
@@ -370,9 +371,10 @@ pub fn run_suite(
             .scenarios
             .iter()
             .map(|s| {
-                let preset = match &s.scenario.plant {
-                    valveless_env::scenario::PlantSource::Preset(p) => p.clone(),
-                    valveless_env::scenario::PlantSource::File(f) => f.display().to_string(),
+                let preset = match (&s.scenario.plant, &suite.preset_file) {
+                    (_, Some(file)) => format!("{} (fnv1a-64 {})", file.path, file.fnv1a_64),
+                    (valveless_env::scenario::PlantSource::Preset(p), None) => p.clone(),
+                    (valveless_env::scenario::PlantSource::File(f), None) => f.display().to_string(),
                 };
                 (s.name.clone(), preset)
             })

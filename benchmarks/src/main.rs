@@ -73,6 +73,11 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Run every scenario on this preset file (e.g. one `valveless identify` wrote) instead of
+        /// its own preset; each scenario's overrides still apply. The results record the file
+        /// and its checksum.
+        #[arg(long, value_name = "FILE")]
+        preset: Option<PathBuf>,
     },
     /// Merge result files and print the ranked leaderboard.
     Leaderboard {
@@ -194,8 +199,12 @@ fn run(cli: Cli) -> Result<(), BenchError> {
             plot,
             threads,
             quiet,
+            preset,
         } => {
-            let suite = Suite::load(&suite)?;
+            let mut suite = Suite::load(&suite)?;
+            if let Some(path) = &preset {
+                suite.on_preset_file(path)?;
+            }
             let controllers = resolve_controllers(&controllers)?;
             let SeedList(seeds) = seeds;
             for warning in seed_overlap_warnings(&controllers, &seeds) {

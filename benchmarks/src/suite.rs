@@ -61,6 +61,47 @@ pub struct Suite {
     pub origin: String,
     /// The scenarios in file order, sweeps expanded after the plain scenarios.
     pub scenarios: Vec<SuiteScenario>,
+    /// The preset file that replaced every scenario's preset ([`Suite::on_preset_file`]).
+    pub preset_file: Option<PresetFile>,
+}
+
+/// A preset file a whole suite ran on, as the results record it.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct PresetFile {
+    /// The path as given.
+    pub path: String,
+    /// FNV-1a (64 bit) of the file's bytes, in hex: which version of the file ran.
+    pub fnv1a_64: String,
+}
+
+/// FNV-1a, 64 bit: a stable checksum of a file's bytes (not a cryptographic hash).
+pub fn fnv1a_64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+impl Suite {
+    /// Every scenario on the preset file at `path` (an identified rig) instead of its own
+    /// preset, each scenario's `[overrides]` still applied on top; the file and its checksum go
+    /// into the results.
+    pub fn on_preset_file(&mut self, path: &Path) -> Result<()> {
+        let bytes = std::fs::read(path).map_err(|e| BenchError::io(path, "read", e))?;
+        let text = String::from_utf8_lossy(&bytes);
+        let origin = path.display().to_string();
+        let preset = valveless_env::config::parse_preset(&text, &origin)?;
+        for s in &mut self.scenarios {
+            let mut nominal = preset;
+            valveless_env::config::apply_overrides(&mut nominal, &s.scenario.overrides, &s.scenario.origin)?;
+            s.scenario.nominal = nominal;
+            s.scenario.plant = valveless_env::scenario::PlantSource::File(path.to_path_buf());
+        }
+        self.preset_file = Some(PresetFile {
+            path: origin,
+            fnv1a_64: format!("{:016x}", fnv1a_64(&bytes)),
+        });
+        Ok(())
+    }
 }
 
 /// Summary of a suite for result files.
@@ -117,6 +158,7 @@ impl Suite {
             description: r.string(&doc, "description", "")?,
             origin: origin.into(),
             scenarios: Vec::new(),
+            preset_file: None,
         };
         // Plain scenarios keep their tables so that sweeps can derive from them.
         let mut plain: Vec<Entry> = Vec::new();

@@ -120,3 +120,36 @@ position_m = 0.2
         "{e}"
     );
 }
+
+#[test]
+fn a_suite_runs_on_a_preset_file_with_each_scenarios_overrides_and_records_its_checksum() {
+    let dir = std::env::temp_dir().join(format!("valveless-bench-preset-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("my-rig.toml");
+    let text = config::preset_text("testbed")
+        .unwrap()
+        .replace("time_constant = { value = 0.25,", "time_constant = { value = 0.3,");
+    std::fs::write(&path, &text).unwrap();
+    let mut suite = valveless_bench::suite::Suite::load("thesis-v1").unwrap();
+    let own = suite.clone();
+    suite.on_preset_file(&path).unwrap();
+    let file = config::parse_preset(&text, "my-rig.toml").unwrap();
+    for (s, before) in suite.scenarios.iter().zip(&own.scenarios) {
+        let mut expected = file;
+        config::apply_overrides(&mut expected, &s.scenario.overrides, "overrides").unwrap();
+        assert_eq!(s.scenario.nominal, expected, "{}", s.name);
+        assert_eq!(s.scenario.nominal.pump.time_constant_s, 0.3, "{}", s.name);
+        // The scenario's own overrides (e.g. step-143kg's added mass) still apply.
+        assert_eq!(s.scenario.nominal.load, before.scenario.nominal.load, "{}", s.name);
+    }
+    suite.scenarios.truncate(2);
+    let results = valveless_bench::bench::run_suite(&suite, &["p".to_owned()], &[1], &|_, _| {});
+    let checksum = format!("{:016x}", valveless_bench::suite::fnv1a_64(text.as_bytes()));
+    for (_, preset) in &results.presets {
+        assert!(
+            preset.ends_with(&format!("my-rig.toml (fnv1a-64 {checksum})")),
+            "{preset}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -606,7 +606,8 @@ impl Scenario {
     }
 
     /// The scenario `spec` names (a built-in name or a file path, [`ScenarioSource::from_spec`]),
-    /// with `preset` and `control_rate_hz`, when given, replacing the scenario's own.
+    /// with `preset` (a built-in name, or a preset file's path) and `control_rate_hz`, when
+    /// given, replacing the scenario's own.
     ///
     /// A replacement is written into the scenario's table and the whole scenario is checked
     /// again, so every range it checks against its plant (initial position inside the stroke, a
@@ -628,7 +629,12 @@ impl Scenario {
 
     /// [`Scenario::resolve`] for a source already told apart (e.g. a Python dict as a table).
     pub fn resolve_source(source: &ScenarioSource, preset: Option<&str>, control_rate_hz: Option<f64>) -> Result<Self> {
-        if let Some(name) = preset {
+        // A preset that is not a built-in name but a file (e.g. one `valveless identify` wrote)
+        // becomes the scenario's `preset_file`.
+        let preset_file = preset.filter(|p| !config::preset_names().contains(p) && Path::new(p).is_file());
+        if let Some(path) = preset_file {
+            config::load_preset_file(Path::new(path))?;
+        } else if let Some(name) = preset {
             // An unknown name is an `UnknownName` listing the presets, not a scenario field error.
             config::preset(name)?;
         }
@@ -650,7 +656,15 @@ impl Scenario {
             }
             ScenarioSource::Table { table, origin } => (table.clone(), origin.clone()),
         };
-        if let Some(name) = preset {
+        if let Some(path) = preset_file {
+            let absolute = std::path::absolute(path).unwrap_or_else(|_| PathBuf::from(path));
+            doc.remove("preset");
+            doc.insert(
+                "preset_file".into(),
+                toml::Value::String(absolute.display().to_string()),
+            );
+            origin = format!("{origin} with preset_file = \"{path}\"");
+        } else if let Some(name) = preset {
             doc.remove("preset_file");
             doc.insert("preset".into(), toml::Value::String(name.to_owned()));
             origin = format!("{origin} with preset = \"{name}\"");
@@ -1546,6 +1560,21 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("reference.segments[0].target_m"), "{e}");
+    }
+
+    #[test]
+    fn a_preset_file_replaces_the_scenarios_preset_like_a_name() {
+        let dir = std::env::temp_dir().join(format!("valveless-preset-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("my-rig.toml");
+        let text = config::preset_text("testbed")
+            .unwrap()
+            .replace("added_mass = { value = 0.0,", "added_mass = { value = 61.2,");
+        std::fs::write(&path, &text).unwrap();
+        let s = Scenario::resolve("extend-retract", Some(path.to_str().unwrap()), None).unwrap();
+        assert_eq!(s.nominal, config::parse_preset(&text, "my-rig.toml").unwrap());
+        assert!(matches!(&s.plant, PlantSource::File(p) if p.ends_with("my-rig.toml")));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
