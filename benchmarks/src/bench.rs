@@ -28,12 +28,16 @@
 //!
 //! A controller's score is the mean over all its runs (every scenario and seed weighs the same);
 //! its scenario scores are the means over seeds. Ties (equal scores to 1e-9) share a rank,
-//! listed by name. Compute times are measured apart and never enter the score, so results other
+//! listed by name. Each row also carries the score's 95% confidence interval, the interquartile
+//! mean (IQM) with its interval, and the probability that the controller beats the best
+//! classical (not learned) controller, all over seeds with scenarios as strata
+//! ([`crate::statistics`]). Compute times are measured apart and never enter the score, so results other
 //! than `compute_ns_per_update` are identical on any thread count.
 
 use crate::error::BenchError;
 use crate::metrics::{Metrics, compute};
 use crate::runner::run_episode;
+use crate::statistics::{self, ScoreMatrix};
 use crate::suite::{Suite, SuiteInfo};
 use crate::trace::Trace;
 use rayon::prelude::*;
@@ -46,7 +50,10 @@ pub const SCORE_ERROR_SCALE_M: f64 = 0.02;
 /// Tracking error beyond which a run counts as diverged [m].
 pub const DIVERGENCE_M: f64 = 0.25;
 /// Schema identifier of result files.
-pub const RESULTS_SCHEMA: &str = "valveless.results/1";
+pub const RESULTS_SCHEMA: &str = "valveless.results/2";
+/// The schema before the leaderboard's interval estimates; such files still read, their rows
+/// ranked again from their runs (which gives the same ranks and scores, and the estimates).
+pub const RESULTS_SCHEMA_V1: &str = "valveless.results/1";
 
 /// One (controller, scenario, seed) run.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -94,6 +101,21 @@ pub struct LeaderboardRow {
     pub compute_ns_per_update: f64,
     /// Mean score per scenario, in suite order.
     pub scenario_scores: Vec<(String, f64)>,
+    /// 95% stratified-bootstrap confidence interval of `score`, [low, high]
+    /// ([`crate::statistics`]).
+    pub score_ci95: [f64; 2],
+    /// Interquartile mean of its runs' scores.
+    pub iqm: f64,
+    /// 95% confidence interval of `iqm`, [low, high].
+    pub iqm_ci95: [f64; 2],
+    /// The best classical entry (see [`is_learned`]), which `probability_of_improvement` is over.
+    pub improvement_baseline: Option<String>,
+    /// Probability that a run of this entry scores higher than one of `improvement_baseline` on
+    /// the same scenario, averaged over scenarios; `None` for the baseline itself (or without
+    /// one).
+    pub probability_of_improvement: Option<f64>,
+    /// 95% confidence interval of `probability_of_improvement`, [low, high].
+    pub probability_of_improvement_ci95: Option<[f64; 2]>,
 }
 
 /// A results file (`--json`).
@@ -133,17 +155,26 @@ impl Results {
             origin: origin.into(),
             reason,
         };
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
-        match value.get("schema") {
-            Some(serde_json::Value::String(s)) if s == RESULTS_SCHEMA => {}
-            Some(other) => return Err(bad(format!("field `schema` = {other}: expected \"{RESULTS_SCHEMA}\""))),
+        let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let v1 = match value.get("schema") {
+            Some(serde_json::Value::String(s)) if s == RESULTS_SCHEMA => false,
+            Some(serde_json::Value::String(s)) if s == RESULTS_SCHEMA_V1 => true,
+            Some(other) => {
+                return Err(bad(format!(
+                    "field `schema` = {other}: expected \"{RESULTS_SCHEMA}\" (or \"{RESULTS_SCHEMA_V1}\")"
+                )));
+            }
             None => {
                 return Err(bad(format!(
                     "missing field `schema`: not a results file ({RESULTS_SCHEMA})"
                 )));
             }
+        };
+        if let (true, Some(rows)) = (v1, value.get_mut("leaderboard")) {
+            // Ranked again below; the old rows lack the estimates.
+            *rows = serde_json::Value::Array(Vec::new());
         }
-        serde_path_to_error::deserialize(value).map_err(|e| {
+        let mut results: Self = serde_path_to_error::deserialize(value).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
             if path == "." {
@@ -151,7 +182,13 @@ impl Results {
             } else {
                 bad(format!("field `{path}`: {inner}"))
             }
-        })
+        })?;
+        if v1 {
+            let order: Vec<String> = results.presets.iter().map(|(s, _)| s.clone()).collect();
+            results.leaderboard = rank_with(&results.runs, &order);
+            results.schema = RESULTS_SCHEMA.into();
+        }
+        Ok(results)
     }
 }
 
@@ -495,6 +532,13 @@ pub fn smoothness_factor(chatter_per_s: f64, allowance_per_s: f64) -> f64 {
     }
 }
 
+/// Whether the controller spec runs a learned policy (`policy:<dir>`, alone or composed); the
+/// others are the classical controllers, and the best of them is the baseline of the
+/// probability of improvement.
+pub fn is_learned(spec: &str) -> bool {
+    spec.split('+').any(|part| part.trim().starts_with("policy:"))
+}
+
 /// Ranks the controllers of `runs` (any order; `suite` orders the scenario columns).
 pub fn rank(runs: &[RunResult], suite: &Suite) -> Vec<LeaderboardRow> {
     let scenario_order: Vec<String> = suite.scenarios.iter().map(|s| s.name.clone()).collect();
@@ -541,9 +585,47 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
                         (!of.is_empty()).then(|| (s.clone(), of.iter().sum::<f64>() / of.len() as f64))
                     })
                     .collect(),
+                score_ci95: [0.0; 2],
+                iqm: 0.0,
+                iqm_ci95: [0.0; 2],
+                improvement_baseline: None,
+                probability_of_improvement: None,
+                probability_of_improvement_ci95: None,
             }
         })
         .collect();
+    let matrices: Vec<ScoreMatrix> = rows
+        .iter()
+        .map(|row| {
+            let mine = runs.iter().filter(|r| r.controller == row.controller);
+            ScoreMatrix::of(mine.map(|r| (r.scenario.as_str(), r.seed, r.score)), scenario_order)
+        })
+        .collect();
+    for (row, matrix) in rows.iter_mut().zip(&matrices) {
+        let e = statistics::estimates(matrix, &row.controller);
+        (row.score_ci95, row.iqm, row.iqm_ci95) = (e.score_ci95, e.iqm, e.iqm_ci95);
+    }
+    let baseline = (0..rows.len())
+        .filter(|&i| !is_learned(&rows[i].controller))
+        .max_by(|&a, &b| {
+            rows[a]
+                .score
+                .total_cmp(&rows[b].score)
+                .then_with(|| rows[b].controller.cmp(&rows[a].controller))
+        });
+    if let Some(b) = baseline {
+        let name = rows[b].controller.clone();
+        for (i, row) in rows.iter_mut().enumerate() {
+            row.improvement_baseline = Some(name.clone());
+            if i == b {
+                continue;
+            }
+            let estimate =
+                statistics::probability_of_improvement_ci95(&matrices[i], &matrices[b], [&row.controller, &name]);
+            row.probability_of_improvement = estimate.map(|(p, _)| p);
+            row.probability_of_improvement_ci95 = estimate.map(|(_, ci)| ci);
+        }
+    }
     rows.sort_by(|a, b| {
         b.score
             .total_cmp(&a.score)
@@ -559,17 +641,34 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
     rows
 }
 
-/// The leaderboard as a Markdown table (also readable in a terminal).
+/// The leaderboard as a Markdown table (also readable in a terminal). A rank followed by `≈`
+/// marks an entry whose score interval overlaps that of the entry ranked above it.
 pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
-    let mut out = String::from(
-        "| rank | controller | score | mean RMS error [mm] | chatter [1/s] | failed | oscillating | chattering | runs | compute [ns/update] |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    let baseline = rows.iter().find_map(|r| r.improvement_baseline.as_deref());
+    let improvement = baseline.map_or("P(improvement)".to_owned(), |b| format!("P(> `{b}`)"));
+    let mut out = format!(
+        "| rank | controller | score | score 95% CI | IQM [95% CI] | {improvement} | mean RMS error [mm] | chatter [1/s] | failed | oscillating | chattering | runs | compute [ns/update] |\n|---:|---|---:|:---:|:---:|:---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
-    for r in rows {
+    for (i, r) in rows.iter().enumerate() {
+        let tie = if i > 0 && intervals_overlap(r.score_ci95, rows[i - 1].score_ci95) {
+            " ≈"
+        } else {
+            ""
+        };
+        let p = match (r.probability_of_improvement, r.probability_of_improvement_ci95) {
+            (Some(p), Some([lo, hi])) => format!("{p:.2} [{lo:.2}, {hi:.2}]"),
+            _ => "–".into(),
+        };
         out += &format!(
-            "| {} | `{}` | {:.1} | {:.2} | {:.2} | {} | {} | {} | {} | {:.0} |\n",
+            "| {}{tie} | `{}` | {:.1} | [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] | {p} | {:.2} | {:.2} | {} | {} | {} | {} | {:.0} |\n",
             r.rank,
             r.controller,
             r.score,
+            r.score_ci95[0],
+            r.score_ci95[1],
+            r.iqm,
+            r.iqm_ci95[0],
+            r.iqm_ci95[1],
             r.mean_rms_error_m * 1e3,
             r.mean_command_chatter_per_s,
             r.failed_runs,
@@ -580,6 +679,11 @@ pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
         );
     }
     out
+}
+
+/// Whether two [low, high] intervals share a point: the leaderboard's mark of a tie.
+pub fn intervals_overlap(a: [f64; 2], b: [f64; 2]) -> bool {
+    a[0] <= b[1] && b[0] <= a[1]
 }
 
 /// Scores per scenario as a Markdown table (controllers in leaderboard order).
@@ -767,13 +871,78 @@ mod tests {
         let e = Results::from_json_str(&other, "r.json").unwrap_err().to_string();
         assert_eq!(
             e,
-            "r.json: field `schema` = \"valveless.suite/1\": expected \"valveless.results/1\""
+            "r.json: field `schema` = \"valveless.suite/1\": expected \"valveless.results/2\" (or \"valveless.results/1\")"
         );
         let bad_seed = text.replace("\"seed\":1", "\"seed\":\"one\"");
         let e = Results::from_json_str(&bad_seed, "r.json").unwrap_err().to_string();
         assert!(e.starts_with("r.json: field `runs[0].seed`: invalid type"), "{e}");
         let e = Results::from_json_str(&text[..40], "r.json").unwrap_err().to_string();
         assert!(e.starts_with("r.json: not JSON") && e.contains("line 1"), "{e}");
+    }
+
+    #[test]
+    fn a_version_1_file_reads_with_its_rows_ranked_again_from_its_runs() {
+        let runs = vec![run("a", "s1", 50.0, false), run("b", "s1", 30.0, false)];
+        let current = results("1", runs);
+        let mut old: serde_json::Value = serde_json::to_value(&current).unwrap();
+        old["schema"] = RESULTS_SCHEMA_V1.into();
+        for row in old["leaderboard"].as_array_mut().unwrap() {
+            let row = row.as_object_mut().unwrap();
+            for key in [
+                "score_ci95",
+                "iqm",
+                "iqm_ci95",
+                "improvement_baseline",
+                "probability_of_improvement",
+            ] {
+                row.remove(key);
+            }
+        }
+        let read = Results::from_json_str(&old.to_string(), "old.json").unwrap();
+        assert_eq!(read, current, "the same ranks and scores, and the estimates filled in");
+        // Without the upgrade, a current file missing a row's estimate is refused by field.
+        let mut broken = serde_json::to_value(&current).unwrap();
+        broken["leaderboard"][0].as_object_mut().unwrap().remove("iqm");
+        let e = Results::from_json_str(&broken.to_string(), "r.json")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`leaderboard[0]`") && e.contains("iqm"), "{e}");
+    }
+
+    #[test]
+    fn rows_carry_intervals_and_the_improvement_over_the_best_classical_entry() {
+        let mut runs = Vec::new();
+        for (c, base) in [("pd", 40.0), ("p", 20.0), ("policy:x", 43.0), ("policy:x+vl", 10.0)] {
+            for (s, offset) in [("s1", 0.0), ("s2", 30.0)] {
+                for seed in 1..=5 {
+                    runs.push(RunResult {
+                        seed,
+                        ..run(c, s, base + offset + seed as f64, false)
+                    });
+                }
+            }
+        }
+        let rows = rank_with(&runs, &["s1".into(), "s2".into()]);
+        let row = |c: &str| rows.iter().find(|r| r.controller == c).unwrap();
+        assert!(rows.iter().all(|r| r.improvement_baseline.as_deref() == Some("pd")));
+        assert_eq!(row("pd").probability_of_improvement, None, "none over itself");
+        // policy:x runs 3 above pd on each seed: of the 25 seed pairs per scenario 22 are higher and
+        // 2 tied (1/2 each).
+        assert_eq!(row("policy:x").probability_of_improvement, Some(0.92));
+        assert_eq!(row("p").probability_of_improvement, Some(0.0));
+        for r in &rows {
+            assert!(r.score_ci95[0] <= r.score && r.score <= r.score_ci95[1], "{r:?}");
+            assert!(r.iqm_ci95[0] <= r.iqm && r.iqm <= r.iqm_ci95[1], "{r:?}");
+        }
+        // Each row's intervals depend on its own runs only: ranking it alone gives the same.
+        let alone: Vec<RunResult> = runs.iter().filter(|r| r.controller == "p").cloned().collect();
+        assert_eq!(
+            rank_with(&alone, &["s1".into(), "s2".into()])[0].score_ci95,
+            row("p").score_ci95
+        );
+        let table = leaderboard_markdown(&rows);
+        assert!(table.contains("P(> `pd`)") && table.contains("| 0.92 ["), "{table}");
+        assert!(is_learned("policy:x+vl") && is_learned("adaptive+policy:y") && !is_learned("hybrid+vl"));
     }
 
     #[test]

@@ -143,7 +143,7 @@ pub enum BenchError {
         /// What was given: "preset", "control_rate_hz" or both.
         what: String,
     },
-    /// A results file (`valveless.results/1`) that does not parse or breaks a rule.
+    /// A results file (`valveless.results/2`) that does not parse or breaks a rule.
     #[error("{origin}: {reason}")]
     Results {
         /// The file.

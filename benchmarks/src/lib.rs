@@ -4,9 +4,11 @@
 //! `valveless` command line (DESIGN §6).
 //!
 //! - [`bench`]: running a suite in parallel, scoring and ranking (the leaderboard);
+//! - [`statistics`]: the leaderboard's confidence intervals, IQM and probability of improvement;
 //! - [`runner`]: one episode of a controller on an environment, recorded as a [`trace::Trace`];
 //! - [`criteria`]: the documented oscillation and energy-efficiency criteria of Tables 5.2/5.3;
 //! - [`metrics`]: the benchmark metrics of DESIGN §6, defined once;
+//! - [`report`]: the static report site of results files (`valveless report`);
 //! - [`reproduce`]: the reproductions `table-5.2` and `table-5.3`;
 //! - [`suite`]: benchmark suites as versioned data files;
 //! - [`plot`]: SVG plots (time series and the pressure plane);
@@ -24,8 +26,10 @@ pub mod metrics;
 pub mod output;
 pub mod plot;
 pub mod regions;
+pub mod report;
 pub mod reproduce;
 pub mod runner;
+pub mod statistics;
 pub mod suite;
 pub mod trace;
 

@@ -54,7 +54,7 @@ enum Command {
         /// (101, 102, 103, 104 and 105; also `101..=105`), or a list `1,7,9` (items may be ranges).
         #[arg(long, default_value = "5", value_parser = seed_list)]
         seeds: SeedList,
-        /// Write the results (schema valveless.results/1) to this JSON file.
+        /// Write the results (schema valveless.results/2) to this JSON file.
         #[arg(long)]
         json: Option<PathBuf>,
         /// Write one CSV row per run to this file.
@@ -87,6 +87,25 @@ enum Command {
         /// Print Markdown (with the per-scenario table) instead of the terminal table.
         #[arg(long)]
         markdown: bool,
+        /// Print the ranked rows as JSON (a results file's `leaderboard`) instead of a table.
+        #[arg(long, conflicts_with = "markdown")]
+        json: bool,
+    },
+    /// Write results files as a static report site (leaderboard with confidence intervals, a
+    /// page per controller, scenario and run, with plots), readable offline from `file://`.
+    Report {
+        /// Result files written by `valveless bench --json`; files of one suite and version are
+        /// merged, other suites get a board each.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+        /// The site's directory (replaced if it holds an earlier report; refused if it holds
+        /// anything else).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also write every run's trace as CSV beside its page (large: thesis-v1 with 14
+        /// controllers × 5 seeds is about 1.2 GB).
+        #[arg(long)]
+        traces: bool,
     },
     /// Run one episode and print its metrics (and plot it).
     Show {
@@ -275,13 +294,21 @@ fn run(cli: Cli) -> Result<(), BenchError> {
             }
             Ok(())
         }
-        Command::Leaderboard { results, markdown } => {
+        Command::Leaderboard {
+            results,
+            markdown,
+            json,
+        } => {
             let files = results
                 .iter()
                 .map(|path| Ok((path.display().to_string(), Results::load(path)?)))
                 .collect::<Result<Vec<_>, BenchError>>()?;
             let (runs, order) = merge_results(&files)?;
             let rows = rank_with(&runs, &order);
+            if json {
+                println!("{}", pretty_json(&rows));
+                return Ok(());
+            }
             print!("{}", leaderboard_markdown(&rows));
             if markdown {
                 print!("\n{}", scenario_markdown(&rows));
@@ -303,6 +330,31 @@ fn run(cli: Cli) -> Result<(), BenchError> {
                 json,
             };
             print!("{}", valveless_bench::identify::run(&request)?);
+            Ok(())
+        }
+        Command::Report { results, out, traces } => {
+            let files = results
+                .iter()
+                .map(|path| Ok((path.display().to_string(), Results::load(path)?)))
+                .collect::<Result<Vec<_>, BenchError>>()?;
+            let command = std::iter::once("valveless".to_owned())
+                .chain(std::env::args().skip(1))
+                .collect::<Vec<_>>()
+                .join(" ");
+            let started = std::time::Instant::now();
+            let options = valveless_bench::report::ReportOptions { out, traces, command };
+            let summary = valveless_bench::report::write_report(&files, &options)?;
+            println!(
+                "report written to {}: {} pages, {} files, {:.1} MB, {} runs replayed ({} scoring otherwise than recorded) in {:.1} s; open {}",
+                options.out.display(),
+                summary.pages,
+                summary.files,
+                summary.bytes as f64 / 1e6,
+                summary.replayed,
+                summary.differing,
+                started.elapsed().as_secs_f64(),
+                options.out.join("index.html").display()
+            );
             Ok(())
         }
         Command::Show {

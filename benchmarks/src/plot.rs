@@ -21,6 +21,10 @@
 //!   are the two ends of the cycle. Points closer than 1/500 of the axis span are drawn once so
 //!   that long episodes stay small.
 //!
+//! For the report site ([`crate::report`]), [`run_svg`] draws one run in five panels and
+//! [`overlay_svg`] every controller's position on one scenario, each series thinned by
+//! [`decimate`] so that a long run's plot stays as small as a short one's.
+//!
 //! Values are converted from SI only here: m → mm, Pa → MPa. Non-finite values (a diverged
 //! episode) break the lines instead of being drawn; an empty trace gives empty axes.
 //!
@@ -338,6 +342,259 @@ fn draw_pressure_plane(root: &DrawingArea<SVGBackend<'_>, Shift>, trace: &Trace,
     draw_legend(&mut chart)
 }
 
+/// Width and height of a run's plot in the report ([`run_svg`]) [px].
+const RUN_SIZE: (u32, u32) = (900, 1150);
+/// Width and height of a scenario's overlay of every controller ([`overlay_svg`]) [px].
+const OVERLAY_SIZE: (u32, u32) = (900, 420);
+/// Buckets of [`decimate`] in the report's plots: one per four pixels of the time axis, each
+/// drawn as its lowest and highest point.
+pub const DECIMATION_BUCKETS: usize = 200;
+/// Line colours of the overlay, in the order of the controllers (then again, dashed).
+pub const OVERLAY_COLORS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+/// Points of a time series thinned for a plot without losing its peaks: the points are cut into
+/// `buckets` runs of equal length and each run is replaced by its lowest and its highest point,
+/// in time order (one point if they coincide). The drawn line then reaches every extreme of
+/// the series; what goes is the order of the wiggles within a bucket, finer than the plot's
+/// pixels. A series of at most 2 · `buckets` points is returned as it is.
+pub fn decimate(points: &[(f64, f64)], buckets: usize) -> Vec<(f64, f64)> {
+    if buckets == 0 || points.len() <= 2 * buckets {
+        return points.to_vec();
+    }
+    let size = points.len().div_ceil(buckets);
+    let mut out = Vec::with_capacity(2 * buckets);
+    for chunk in points.chunks(size) {
+        let lowest = (0..chunk.len()).min_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        let highest = (0..chunk.len()).max_by(|&a, &b| chunk[a].1.total_cmp(&chunk[b].1));
+        if let (Some(lo), Some(hi)) = (lowest, highest) {
+            let (first, second) = (lo.min(hi), lo.max(hi));
+            out.push(chunk[first]);
+            if second != first {
+                out.push(chunk[second]);
+            }
+        }
+    }
+    out
+}
+
+/// A band (t, low, high) thinned as [`decimate`] thins a line: each bucket becomes its first and
+/// last time with the bucket's lowest low and highest high, so the band still covers every peak.
+fn decimate_band(band: &[(f64, f64, f64)], buckets: usize) -> Vec<(f64, f64, f64)> {
+    if buckets == 0 || band.len() <= 2 * buckets {
+        return band.to_vec();
+    }
+    let size = band.len().div_ceil(buckets);
+    band.chunks(size)
+        .flat_map(|chunk| {
+            let lo = chunk.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+            let hi = chunk.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
+            let (first, last) = (chunk[0].0, chunk[chunk.len() - 1].0);
+            [(first, lo, hi), (last, lo, hi)]
+        })
+        .collect()
+}
+
+/// The finite runs of `points`, each [decimated](decimate) to its share of
+/// [`DECIMATION_BUCKETS`] over `total` points.
+fn thinned_runs(points: impl Iterator<Item = (f64, f64)>, total: usize) -> Vec<Vec<(f64, f64)>> {
+    finite_runs(points)
+        .into_iter()
+        .map(|run| {
+            let buckets = (DECIMATION_BUCKETS * run.len()).div_ceil(total.max(1));
+            decimate(&run, buckets.max(1))
+        })
+        .collect()
+}
+
+/// A run's plot for the report as SVG text: five panels sharing the time axis t [s], each
+/// series [decimated](decimate) to about [`DECIMATION_BUCKETS`] buckets: (a) the reference x_d
+/// (wide, grey) and the position x [mm]; (b) the tracking error x_d − x [mm] (the one the metrics
+/// measure, at the end of each period); (c) the pump current [mA]; (d) the pressures p_a and
+/// p_b [MPa], each as the band of its lowest to highest value within the periods, with the
+/// charge pressure P0 dashed; (e) the openings of valves 4a (wide) and 4b (thin). Lines are
+/// solid (a dashed series is one SVG element per dash) and the grid has no minor lines.
+pub fn run_svg(trace: &Trace, title: &str) -> io::Result<String> {
+    render(Path::new(title), RUN_SIZE, |root| draw_run(root, trace, title))
+}
+
+fn draw_run(root: &DrawingArea<SVGBackend<'_>, Shift>, trace: &Trace, title: &str) -> DrawResult {
+    let rows = &trace.rows;
+    let n = rows.len();
+    let time = time_range(rows);
+    let panels = root.split_evenly((5, 1));
+    let panel = |i: usize, caption: &str, y: std::ops::Range<f64>, y_desc: &str| {
+        let mut chart = ChartBuilder::on(&panels[i])
+            .caption(format!("{title}: {caption}"), DESC_FONT)
+            .margin(MARGIN)
+            .x_label_area_size(if i == 4 { X_LABEL_AREA } else { 25 })
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(time.clone(), y)?;
+        configure_light_mesh(&mut chart, (i == 4).then_some("t [s]"), y_desc)?;
+        Ok::<_, DrawingAreaErrorKind<io::Error>>(chart)
+    };
+
+    let mut chart = panel(
+        0,
+        "position",
+        padded_range(
+            rows.iter()
+                .flat_map(|r| [r.reference_end_m, r.position_m])
+                .map(|x| x * MM_PER_M),
+        ),
+        "x [mm]",
+    )?;
+    // Solid lines throughout: a dashed series is one SVG element per dash.
+    let reference = BLACK.mix(0.55).stroke_width(3);
+    for (i, run) in thinned_runs(rows.iter().map(|r| (r.time_s, r.reference_end_m * MM_PER_M)), n)
+        .into_iter()
+        .enumerate()
+    {
+        let series = chart.draw_series(LineSeries::new(run, reference))?;
+        if i == 0 {
+            series.label("reference x_d").legend(legend_line(reference));
+        }
+    }
+    let position = COLOR_B.stroke_width(2);
+    for (i, run) in thinned_runs(rows.iter().map(|r| (r.time_s, r.position_m * MM_PER_M)), n)
+        .into_iter()
+        .enumerate()
+    {
+        let series = chart.draw_series(LineSeries::new(run, position))?;
+        if i == 0 {
+            series.label("position x").legend(legend_line(position));
+        }
+    }
+    draw_legend(&mut chart)?;
+
+    let error = |r: &TraceRow| (r.reference_end_m - r.position_m) * MM_PER_M;
+    let mut chart = panel(
+        1,
+        "tracking error",
+        padded_range(rows.iter().map(error).chain([0.0])),
+        "x_d − x [mm]",
+    )?;
+    for run in thinned_runs(rows.iter().map(|r| (r.time_s, error(r))), n) {
+        chart.draw_series(LineSeries::new(run, COLOR_A.stroke_width(1)))?;
+    }
+
+    let mut chart = panel(
+        2,
+        "pump command",
+        padded_range(rows.iter().map(|r| r.pump_current_ma).chain([0.0])),
+        "pump current [mA]",
+    )?;
+    for run in thinned_runs(rows.iter().map(|r| (r.time_s, r.pump_current_ma)), n) {
+        chart.draw_series(LineSeries::new(run, COLOR_PUMP.stroke_width(1)))?;
+    }
+
+    let mut chart = panel(3, "pressures", pressure_range_mpa(trace), "p [MPa]")?;
+    for port in [Port::A, Port::B] {
+        let band = port.color().mix(0.45).filled();
+        let bands = finite_runs_by(rows.iter().map(|r| {
+            let [lo, hi] = port.pressure_range_pa(r).map(|p| p * MPA_PER_PA);
+            [r.time_s, lo, hi]
+                .iter()
+                .all(|v| v.is_finite())
+                .then_some((r.time_s, lo, hi))
+        }));
+        for (i, run) in bands.into_iter().enumerate() {
+            let buckets = (DECIMATION_BUCKETS * run.len()).div_ceil(n.max(1));
+            let run = decimate_band(&run, buckets.max(1));
+            let outline: Vec<(f64, f64)> = run
+                .iter()
+                .map(|&(t, lo, _)| (t, lo))
+                .chain(run.iter().rev().map(|&(t, _, hi)| (t, hi)))
+                .collect();
+            let series = chart.draw_series([Polygon::new(outline, band)])?;
+            if i == 0 {
+                series
+                    .label(format!("{} min..max in period", port.pressure_name()))
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + LEGEND_LENGTH, y + 5)], band));
+            }
+        }
+    }
+    let charge_mpa = trace.charge_pressure_pa * MPA_PER_PA;
+    if charge_mpa.is_finite() {
+        let style = BLACK.stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(time.start, charge_mpa), (time.end, charge_mpa)],
+                6,
+                4,
+                style,
+            ))?
+            .label("charge pressure P0")
+            .legend(legend_dashed(style));
+        // (Two points: a handful of dashes.)
+    }
+    draw_legend(&mut chart)?;
+
+    let mut chart = panel(4, "valves", -0.05..1.05, "opening [0..1]")?;
+    for port in [Port::A, Port::B] {
+        // 4a wider, so that it stays visible where both valves are closed.
+        let style = match port {
+            Port::A => port.color().mix(0.6).stroke_width(4),
+            Port::B => port.color().stroke_width(1),
+        };
+        for (i, run) in thinned_runs(rows.iter().map(|r| (r.time_s, port.valve_opening(r))), n)
+            .into_iter()
+            .enumerate()
+        {
+            let series = chart.draw_series(LineSeries::new(run, style))?;
+            if i == 0 {
+                series
+                    .label(port.valve_name().trim_end_matches(" (right axis)"))
+                    .legend(legend_line(style));
+            }
+        }
+    }
+    draw_legend(&mut chart)
+}
+
+/// The positions of several runs of one scenario over their common reference, as SVG text: the
+/// reference x_d wide and grey, run k in [`OVERLAY_COLORS`]`[k % 10]` (thinner from the 11th on),
+/// every series [decimated](decimate); the legend is the caller's (the report's table).
+pub fn overlay_svg(reference: &[(f64, f64)], runs: &[Vec<(f64, f64)>], title: &str) -> io::Result<String> {
+    render(Path::new(title), OVERLAY_SIZE, |root| {
+        let all = || runs.iter().flatten().chain(reference);
+        let (t0, t1) = finite_min_max(all().map(|p| p.0)).unwrap_or((0.0, 1.0));
+        let time = if t1 > t0 { t0..t1 } else { t0..t0 + 1.0 };
+        let y = padded_range(all().map(|p| p.1 * MM_PER_M));
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, DESC_FONT)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABEL_AREA)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(time, y)?;
+        configure_light_mesh(&mut chart, Some("t [s]"), "x [mm]")?;
+        let mm = |points: &[(f64, f64)]| points.iter().map(|&(t, x)| (t, x * MM_PER_M)).collect::<Vec<_>>();
+        // The reference under the runs, wide and grey; from the 11th run on the colours repeat
+        // thinner.
+        for part in thinned_runs(mm(reference).into_iter(), reference.len()) {
+            chart.draw_series(LineSeries::new(part, BLACK.mix(0.35).stroke_width(5)))?;
+        }
+        for (k, run) in runs.iter().enumerate() {
+            let width = if k < OVERLAY_COLORS.len() { 2 } else { 1 };
+            let style = OVERLAY_COLORS[k % OVERLAY_COLORS.len()].stroke_width(width);
+            for part in thinned_runs(mm(run).into_iter(), run.len()) {
+                chart.draw_series(LineSeries::new(part, style))?;
+            }
+        }
+        Ok(())
+    })
+}
+
 /// Draws the grid and the axes of `chart` with the descriptions `x_desc` (none on the upper
 /// panels of a shared time axis) and `y_desc`.
 fn configure_mesh<'a, DB: DrawingBackend + 'a>(
@@ -347,6 +604,25 @@ fn configure_mesh<'a, DB: DrawingBackend + 'a>(
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let mut mesh = chart.configure_mesh();
     mesh.light_line_style(BLACK.mix(0.05))
+        .y_desc(y_desc)
+        .axis_desc_style(DESC_FONT);
+    if let Some(x_desc) = x_desc {
+        mesh.x_desc(x_desc);
+    }
+    mesh.draw()
+}
+
+/// [`configure_mesh`] without the minor grid lines (each one is an SVG element), for the
+/// report's many small plots.
+fn configure_light_mesh<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    x_desc: Option<&str>,
+    y_desc: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut mesh = chart.configure_mesh();
+    mesh.max_light_lines(0)
+        .x_labels(8)
+        .y_labels(4)
         .y_desc(y_desc)
         .axis_desc_style(DESC_FONT);
     if let Some(x_desc) = x_desc {
@@ -701,6 +977,42 @@ mod tests {
             finite_plane.matches("<polyline").count() + 1
         );
         assert_eq!(dir.tmp_files(), Vec::<PathBuf>::new());
+    }
+
+    #[test]
+    fn decimation_keeps_every_peak_and_the_report_plot_stays_small() {
+        // 12 500 points (a 250 s run at 50 Hz) with one spike each way.
+        let mut points: Vec<(f64, f64)> = (0..12_500).map(|k| (k as f64 * 0.02, (k as f64 * 0.3).sin())).collect();
+        points[4321].1 = 7.0;
+        points[9876].1 = -5.0;
+        let thin = decimate(&points, 200);
+        assert!(thin.len() <= 400, "{}", thin.len());
+        assert!(thin.contains(&points[4321]) && thin.contains(&points[9876]));
+        assert!(thin.windows(2).all(|w| w[0].0 < w[1].0), "in time order");
+        let short = &points[..300];
+        assert_eq!(decimate(short, 200), short, "short series stay as they are");
+
+        let mut trace = synthetic_trace();
+        let rows = trace.rows.clone();
+        trace.rows = (0..63)
+            .flat_map(|cycle| {
+                rows.iter().map(move |r| TraceRow {
+                    time_s: r.time_s + 4.0 * cycle as f64,
+                    ..*r
+                })
+            })
+            .collect();
+        let svg = run_svg(&trace, "long").unwrap();
+        assert!(svg.len() < 80_000, "{} bytes for {} rows", svg.len(), trace.rows.len());
+        for text in [
+            "long: position",
+            "long: tracking error",
+            "long: pump command",
+            "long: pressures",
+            "long: valves",
+        ] {
+            assert!(svg.contains(text), "{text}");
+        }
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! Property tests of every reader of user files: presets, scenario files, benchmark suites (alone
-//! and on top of a scenario file), result files (`valveless.results/1`), controller specs with
+//! and on top of a scenario file), result files (`valveless.results/2`), controller specs with
 //! their JSON configuration, and learned-policy exports (`policy:<dir>`).
 //!
 //! Each target starts from the real files of the repository (or, for results, a file written by
@@ -152,6 +152,7 @@ fn json_replacements() -> Vec<serde_json::Value> {
         json!("x"),
         json!("NaN"),
         json!("valveless.results/1"),
+        json!("valveless.results/2"),
         json!([]),
         json!([1, "a"]),
         json!({}),

@@ -53,7 +53,7 @@ fn bench_writes_schema_versioned_results_with_the_issue_metrics() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(v["schema"], "valveless.results/1");
+    assert_eq!(v["schema"], "valveless.results/2");
     assert_eq!(v["suite"]["name"], "thesis-v1");
     assert_eq!(v["seeds"], serde_json::json!([1]));
     let run = &v["runs"][0];

@@ -13,7 +13,8 @@ use crate::messages::NodeIds;
 use crate::safety::SafetyConfig;
 use serde::Deserialize;
 use std::path::Path;
-use valveless_bench::bench::{RESULTS_SCHEMA, Results};
+use valveless_bench::BenchError;
+use valveless_bench::bench::Results;
 use valveless_bench::suite::Suite;
 use valveless_env::params::PlantParams;
 use valveless_env::scenario::Scenario;
@@ -222,7 +223,7 @@ pub struct LeaderboardPick {
     pub score: f64,
 }
 
-/// The top-ranked controller of a `valveless.results/1` file (ties: the first listed, which
+/// The top-ranked controller of a results file (`valveless.results/2`, or `/1`) (ties: the first listed, which
 /// is the first by name).
 pub fn top_of_leaderboard(path: &Path) -> Result<LeaderboardPick, ConfigError> {
     let origin = path.display().to_string();
@@ -230,20 +231,10 @@ pub fn top_of_leaderboard(path: &Path) -> Result<LeaderboardPick, ConfigError> {
         path: origin.clone(),
         source,
     })?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| invalid(&origin, format!("not JSON: {e}")))?;
-    match value.get("schema").and_then(|s| s.as_str()) {
-        Some(RESULTS_SCHEMA) => {}
-        Some(other) => return Err(invalid(&origin, format!("schema `{other}` is not `{RESULTS_SCHEMA}`"))),
-        None => {
-            return Err(invalid(
-                &origin,
-                format!("no `schema` field: not a results file ({RESULTS_SCHEMA})"),
-            ));
-        }
-    }
-    let results: Results =
-        serde_json::from_value(value).map_err(|e| invalid(&origin, format!("not a results file: {e}")))?;
+    let results = Results::from_json_str(&text, &origin).map_err(|e| match e {
+        BenchError::Results { reason, .. } => invalid(&origin, reason),
+        other => invalid(&origin, other.to_string()),
+    })?;
     let top = results
         .leaderboard
         .iter()
@@ -376,7 +367,7 @@ mod tests {
             })
             .collect();
         let results = Results {
-            schema: RESULTS_SCHEMA.into(),
+            schema: valveless_bench::bench::RESULTS_SCHEMA.into(),
             tool_version: "0".into(),
             suite: suite.info(),
             seeds: vec![1],
@@ -392,7 +383,7 @@ mod tests {
         std::fs::write(&path, r#"{"schema": "valveless.suite/1"}"#).unwrap();
         let e = top_of_leaderboard(&path).unwrap_err().to_string();
         assert!(
-            e.contains("schema `valveless.suite/1` is not `valveless.results/1`"),
+            e.contains("field `schema` = \"valveless.suite/1\": expected \"valveless.results/2\""),
             "{e}"
         );
         std::fs::remove_dir_all(&dir).unwrap();

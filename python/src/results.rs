@@ -1,5 +1,5 @@
 //! The benchmark's sweep pieces for Python (DESIGN §6, §9): the cells of a suite one at a time,
-//! and the results file (`valveless.results/1`) assembled from runs that ran anywhere, so a
+//! and the results file (`valveless.results/2`) assembled from runs that ran anywhere, so a
 //! sweep spread over a cluster writes what `valveless bench` writes.
 //!
 //! - [`bench_cells`]: (controller, scenario, seed) cells of a suite, each run by
@@ -160,7 +160,7 @@ pub fn bench_suite(
     Ok(pretty_json(&results))
 }
 
-/// The results file (`valveless.results/1`) of a sweep whose cells ran elsewhere: `runs` holds
+/// The results file (`valveless.results/2`) of a sweep whose cells ran elsewhere: `runs` holds
 /// one result of [`bench_cells`] per (controller, scenario, seed) of `controllers` × the suite's
 /// scenarios × `seeds`, in any order. They are put in the order `valveless bench` writes and
 /// ranked by its ranking; `wall_time_s` is the sweep's. A cell missing, given twice or not part

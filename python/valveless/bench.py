@@ -8,7 +8,7 @@ Run as::
 Without ``--ray`` the suite runs on this machine's threads through the benchmark's own
 ``run_suite``, as ``valveless bench`` runs it, and Ray is not needed. With ``--ray`` every
 (controller, scenario, seed) cell is a Ray task on the cluster (:mod:`valveless.distributed.sweep`).
-Either way the ``--json`` file is a ``valveless.results/1`` file that ``valveless leaderboard``
+Either way the ``--json`` file is a ``valveless.results/2`` file that ``valveless leaderboard``
 reads and merges, identical to the local ``valveless bench --json`` file for the same suite,
 controllers and seeds but for the timings (``wall_time_s``, ``compute_ns_per_update``).
 
@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--controllers", default="all",
                         help="comma-separated controller specs (policy:<dir> too); all = every classical one")
     parser.add_argument("--seeds", default="5", help="a count 5 (seeds 1…5), a range 101..105 or a list 1,7,9")
-    parser.add_argument("--json", type=Path, default=None, help="write the results (valveless.results/1) here")
+    parser.add_argument("--json", type=Path, default=None, help="write the results (valveless.results/2) here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the leaderboard as Markdown here")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run the cells as Ray tasks: auto (the cluster this machine joined), "

@@ -33,7 +33,7 @@ struct Cli {
         required_unless_present = "from_leaderboard"
     )]
     controller: Option<String>,
-    /// Deploy the top-ranked controller of a `valveless.results/1` file.
+    /// Deploy the top-ranked controller of a results file (`valveless bench --json`).
     #[arg(long, value_name = "RESULTS_JSON")]
     from_leaderboard: Option<PathBuf>,
     /// Control rate [Hz], 1…200.

@@ -1,7 +1,7 @@
 """Sweeps beyond one machine on Ray (DESIGN §9; ``pip install "valveless[ray]"``).
 
 - :mod:`valveless.distributed.sweep`: a benchmark sweep with every (controller, scenario,
-  seed) cell a Ray task through the Rust benchmark, written as the ``valveless.results/1`` file
+  seed) cell a Ray task through the Rust benchmark, written as the ``valveless.results/2`` file
   that ``valveless bench`` writes (``python -m valveless.bench --ray ...``);
 - :mod:`valveless.distributed.tune`: Ray Tune sweeps of the SB3 training
   (``python -m valveless.train ... --ray ... --tune sweep.toml``) and of a classical
