@@ -160,11 +160,7 @@ pub fn write_report(files: &[(String, Results)], options: &ReportOptions) -> Res
         boards: boards.len(),
         ..Summary::default()
     };
-    let mut writer = Writer {
-        dir: partial.clone(),
-        files: 0,
-        bytes: 0,
-    };
+    let writer = Writer(partial.clone());
     writer.put("report.css", html::STYLE)?;
     writer.put("report.js", html::SCRIPT)?;
     let mut index = String::new();
@@ -253,7 +249,6 @@ pub fn write_report(files: &[(String, Results)], options: &ReportOptions) -> Res
         "report.json",
         &serde_json::to_string_pretty(&manifest).unwrap_or_default(),
     )?;
-    // The run pages and plots were written by the replays; count them too.
     let (files_total, bytes_total) = tree_size(&partial);
     summary.files = files_total;
     summary.bytes = bytes_total;
@@ -316,18 +311,11 @@ fn tree_size(dir: &Path) -> (usize, u64) {
 }
 
 /// Writes the site's files under its (partial) directory.
-struct Writer {
-    dir: PathBuf,
-    files: usize,
-    bytes: u64,
-}
+struct Writer(PathBuf);
 
 impl Writer {
-    fn put(&mut self, relative: &str, text: &str) -> Result<(), BenchError> {
-        put(&self.dir, relative, text)?;
-        self.files += 1;
-        self.bytes += text.len() as u64;
-        Ok(())
+    fn put(&self, relative: &str, text: &str) -> Result<(), BenchError> {
+        put(&self.0, relative, text)
     }
 }
 
