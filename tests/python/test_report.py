@@ -213,3 +213,187 @@ def test_the_estimates_are_reproducible_and_the_terminal_table_shows_them(synthe
     assert strip == [{k: v for k, v in row.items() if k != "compute_ns_per_update"} for row in first]
     table = valveless("leaderboard", again).stdout
     assert "score 95% CI" in table and "IQM [95% CI]" in table and "P(> `" in table
+
+
+# --- The report site, in headless Chromium ------------------------------------------------------
+
+#: Debian's Chromium, which scripts/test installs (Playwright cannot download its own build here).
+CHROMIUM = Path("/usr/bin/chromium")
+#: Where the screenshot of the index goes.
+SCREENSHOT = ROOT / "out" / "report-index.png"
+
+
+def other_suite(tmp_path: Path) -> Path:
+    suite = tmp_path / "other.toml"
+    suite.write_text(
+        short_suite(tmp_path).read_text(encoding="utf-8").replace('name = "short"', 'name = "other"'),
+        encoding="utf-8",
+    )
+    return suite
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> dict:
+    """A report of two suites (one of two merged files) with a learned policy, with traces."""
+    tmp = tmp_path_factory.mktemp("site")
+    files = []
+    for name, suite, controllers, seeds in [
+        ("short-a.json", short_suite(tmp), "p,pd+vl", "1..2"),
+        ("short-b.json", short_suite(tmp), "policy:policies/ppo", "1..2"),
+        ("other.json", other_suite(tmp), "p,hybrid", "3"),  # seeds 1…3
+    ]:
+        out = tmp / name
+        done = subprocess.run([VALVELESS, "bench", "--quiet", "--suite", suite, "--controllers", controllers,
+                               "--seeds", seeds, "--json", out], capture_output=True, text=True, cwd=ROOT, check=False)
+        assert done.returncode == 0, done.stderr
+        files.append(out)
+    report = tmp / "report"
+    done = subprocess.run([VALVELESS, "report", *files, "--out", report, "--traces"], capture_output=True, text=True,
+                          cwd=ROOT, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "0 scoring otherwise than recorded" in done.stdout, done.stdout
+    return {"dir": report, "files": files, "tmp": tmp}
+
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api")
+    assert CHROMIUM.exists(), f"{CHROMIUM} is missing: scripts/test installs Debian's chromium"
+    with sync_api.sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=str(CHROMIUM))
+        yield chromium
+        chromium.close()
+
+
+def open_page(browser, url: str):
+    """A new page at ``url`` with the problems it reported: console errors, page errors, failed
+    requests and any request that is not to a local file."""
+    page = browser.new_page()
+    problems: list[str] = []
+    page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("requestfailed", lambda r: problems.append(f"failed request: {r.url}"))
+    page.on("request", lambda r: None if r.url.startswith("file://") else problems.append(f"network: {r.url}"))
+    page.goto(url, wait_until="load")
+    return page, problems
+
+
+def test_every_page_loads_without_errors_and_every_link_and_image_resolves(site, browser):
+    root = site["dir"].resolve()
+    queue, seen = [root / "index.html"], set()
+    csv_links = 0
+    while queue:
+        path = queue.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        page, problems = open_page(browser, path.as_uri())
+        images = page.evaluate(
+            """() => Promise.all(Array.from(document.images).map((img) => {
+                   img.loading = "eager";
+                   return img.decode().then(() => [img.src, img.naturalWidth], () => [img.src, 0]);
+               }))"""
+        )
+        links = page.evaluate("() => Array.from(document.querySelectorAll('a[href]')).map((a) => a.href)")
+        page.close()
+        assert not problems, (path, problems)
+        for src, width in images:
+            assert width > 0, f"{path}: image {src} does not load"
+        for href in links:
+            assert href.startswith("file://"), f"{path}: link {href} leaves the site"
+            target = Path(href.removeprefix("file://").split("#")[0])
+            assert target.is_file(), f"{path}: link {href} has no target"
+            assert root in target.parents or target.parent == root, f"{path}: link {href} leaves the site"
+            if target.suffix == ".html":
+                queue.append(target)
+            csv_links += target.suffix == ".csv"
+    # index, 2 boards, 3 + 2 controllers, 2 + 2 scenarios, 3 × 2 × 2 + 2 × 2 × 3 runs
+    assert len(seen) == 1 + 2 + 5 + 4 + 24, len(seen)
+    assert csv_links == 24, "each run page links its trace once"
+
+
+def leaderboard_rows(page, board: str) -> list[dict]:
+    return page.evaluate(
+        """(id) => Array.from(document.querySelectorAll(`#${id} tbody tr`)).map((tr) => ({
+               controller: tr.dataset.controller, kind: tr.dataset.kind, shown: !tr.classList.contains("hidden"),
+               cells: Array.from(tr.cells).map((td) => td.textContent.trim())}))""",
+        f"lb-{board}",
+    )
+
+
+def test_the_leaderboard_lists_every_controller_with_the_json_scores_and_sorts_and_filters(site, browser):
+    merged = json.loads(valveless("leaderboard", *site["files"][:2], "--json").stdout)
+    page, problems = open_page(browser, (site["dir"] / "index.html").resolve().as_uri())
+    rows = leaderboard_rows(page, "short")
+    assert [r["controller"] for r in rows] == [r["controller"] for r in merged]
+    for shown, row in zip(rows, merged, strict=True):
+        cells = shown["cells"]
+        assert cells[0].split()[0] == str(row["rank"])
+        assert cells[3] == f"{row['score']:.1f}"
+        assert cells[4] == f"[{row['score_ci95'][0]:.1f}, {row['score_ci95'][1]:.1f}]"
+        assert cells[6] == f"{row['iqm']:.1f}"
+        p = row["probability_of_improvement"]
+        assert cells[8] == ("–" if p is None else f"{p:.2f}")
+        assert shown["kind"] == ("learned" if row["controller"].startswith("policy:") else "classical")
+    other = json.loads(site["files"][2].read_text(encoding="utf-8"))["leaderboard"]
+    assert [r["controller"] for r in leaderboard_rows(page, "other")] == [r["controller"] for r in other]
+
+    head = page.locator("#lb-short thead th", has_text="score").first
+    head.click()
+    ascending = [r["controller"] for r in leaderboard_rows(page, "short")]
+    assert ascending == [r["controller"] for r in sorted(merged, key=lambda r: r["score"])]
+    head.click()
+    assert [r["controller"] for r in leaderboard_rows(page, "short")] == ascending[::-1]
+
+    page.locator('#short select[data-filter="lb-short"]').select_option("learned")
+    assert [r["controller"] for r in leaderboard_rows(page, "short") if r["shown"]] == ["policy:policies/ppo"]
+    page.locator('#short select[data-filter="lb-short"]').select_option("")
+    page.locator('#short input[data-filter="lb-short"]').fill("pd")
+    assert [r["controller"] for r in leaderboard_rows(page, "short") if r["shown"]] == ["pd+vl"]
+    page.locator('#short input[data-filter="lb-short"]').fill("")
+    assert all(r["shown"] for r in leaderboard_rows(page, "short"))
+    SCREENSHOT.parent.mkdir(exist_ok=True)
+    page.screenshot(path=str(SCREENSHOT), full_page=True)
+    page.close()
+    assert not problems, problems
+    assert SCREENSHOT.stat().st_size > 10_000
+
+
+def test_pages_hold_the_policy_manifest_the_scenario_overlay_and_the_trace_of_show(site, browser):
+    board = site["dir"] / "short"
+    manifest = json.loads((ROOT / "policies/ppo/manifest.json").read_text(encoding="utf-8"))
+    page, _ = open_page(browser, (board / "controllers/policy_policies_ppo.html").resolve().as_uri())
+    text = page.inner_text("main")
+    assert manifest["algorithm"] in text and str(manifest["training"]["timesteps"]) in text
+    assert str(manifest["training"]["seed"]) in text and "composed with" not in text
+    page.close()
+    page, _ = open_page(browser, (board / "scenarios/step.html").resolve().as_uri())
+    assert page.locator("img.plot").count() == 1
+    assert page.locator("table.sortable tbody tr").count() == 3, "every controller of the merged files"
+    page.close()
+    csv = board / "runs/pd_vl/step-seed2.csv"
+    show = site["tmp"] / "show.csv"
+    done = valveless("show", "--suite", short_suite(site["tmp"]), "--controller", "pd+vl", "--scenario", "step",
+                     "--seed", "2", "--csv", show)
+    assert done.returncode == 0, done.stderr
+    assert csv.read_bytes() == show.read_bytes()
+
+
+def test_a_report_without_its_suite_says_why_and_an_unrelated_directory_is_kept(site, tmp_path):
+    results = json.loads(site["files"][0].read_text(encoding="utf-8"))
+    results["suite"]["origin"] = str(tmp_path / "gone.toml")
+    orphan = tmp_path / "orphan.json"
+    orphan.write_text(json.dumps(results), encoding="utf-8")
+    done = valveless("report", orphan, "--out", tmp_path / "report")
+    assert done.returncode == 0, done.stderr
+    index = (tmp_path / "report/index.html").read_text(encoding="utf-8")
+    assert "No plots: the suite cannot be loaded here" in index
+    assert not list((tmp_path / "report").rglob("*.svg"))
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("keep me", encoding="utf-8")
+    done = valveless("report", orphan, "--out", mine)
+    assert done.returncode == 1
+    assert "mine" in done.stderr and "holds no report" in done.stderr, done.stderr
+    assert (mine / "thesis.tex").read_text(encoding="utf-8") == "keep me"
+    assert not (tmp_path / "mine.partial").exists()
