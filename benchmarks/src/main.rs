@@ -153,6 +153,10 @@ enum Command {
         /// errors as JSON instead of the report.
         #[arg(long)]
         json: bool,
+        /// Write the fit plot (record against the identified and the preset's replay of
+        /// position and pressures) into this directory.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -321,6 +325,7 @@ fn run(cli: Cli) -> Result<(), BenchError> {
             preset,
             out,
             json,
+            plot,
         } => {
             let request = valveless_bench::identify::Request {
                 log,
@@ -328,6 +333,7 @@ fn run(cli: Cli) -> Result<(), BenchError> {
                 preset,
                 out,
                 json,
+                plot,
             };
             print!("{}", valveless_bench::identify::run(&request)?);
             Ok(())

@@ -79,6 +79,22 @@ fn a_drawn_rig_is_recovered_from_its_trace_within_the_targets() {
     // The identified plant replays the record far better than the preset does.
     assert!(id.fit.rms_position_m < 0.2 * id.fit.preset_rms_position_m, "{report}");
 
+    // The fit plot shows the record beside both replays.
+    let dir = std::env::temp_dir().join(format!("valveless-identify-plot-{}", std::process::id()));
+    let svg = identify::fit_plot::write_fit_svg(&id, &dir, "rig").unwrap();
+    let drawn = std::fs::read_to_string(&svg).unwrap();
+    for label in [
+        "position [mm]",
+        "p_a [MPa]",
+        "p_b [MPa]",
+        "record",
+        "identified",
+        "preset",
+    ] {
+        assert!(drawn.contains(label), "{label} not in {}", svg.display());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+
     // The preset file loads and holds the identified plant.
     let text = preset_file::preset_text(&id, config::preset_text("testbed").unwrap(), "testbed").unwrap();
     let written = config::parse_preset(&text, "rig.toml").unwrap();

@@ -20,6 +20,7 @@
 //! log of the deployed loop ([`bus_log`]); docs/identification.md shows the whole loop.
 
 pub mod bus_log;
+pub mod fit_plot;
 pub mod force_balance;
 pub mod preset_file;
 pub mod recording;
@@ -498,6 +499,8 @@ pub struct Request {
     pub out: Option<std::path::PathBuf>,
     /// Print JSON instead of the report.
     pub json: bool,
+    /// Write the fit plot (`{recording}-fit.svg`) into this directory.
+    pub plot: Option<std::path::PathBuf>,
 }
 
 /// The file name of `path` (messages and sources name it without the machine's folders).
@@ -551,6 +554,24 @@ pub fn run(request: &Request) -> Result<String> {
         let text = preset_file::preset_text(&id, &base_text, &base_origin)?;
         crate::output::write_atomically(out, &text).map_err(|e| BenchError::io(out, "write", e))?;
     }
+    let plotted = match &request.plot {
+        Some(dir) => {
+            let stem: String = id
+                .origin
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || "-_.".contains(c) {
+                        c
+                    } else {
+                        '_'
+                    }
+                })
+                .collect();
+            let path = fit_plot::write_fit_svg(&id, dir, &stem).map_err(|e| BenchError::io(dir, "write plots", e))?;
+            Some(path)
+        }
+        None => None,
+    };
     Ok(if request.json {
         serde_json::to_string_pretty(&serde_json::json!({
             "recording": id.origin,
@@ -565,6 +586,9 @@ pub fn run(request: &Request) -> Result<String> {
         let mut text = id.report(&params);
         if let Some(out) = &request.out {
             text.push_str(&format!("preset written to {}\n", out.display()));
+        }
+        if let Some(path) = plotted {
+            text.push_str(&format!("fit plot written to {}\n", path.display()));
         }
         text
     })
