@@ -444,16 +444,7 @@ fn show_episode(
     if let Some(dir) = dir {
         // A file name of the spec: `adaptive+vl` → `adaptive_vl`, `policy:policies/sac` →
         // `policy_policies_sac`.
-        let stem: String = stem
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                    c
-                } else {
-                    '_'
-                }
-            })
-            .collect();
+        let stem = valveless_bench::report::html::slug(stem);
         write_episode_svgs(
             &run.trace,
             dir,

@@ -207,19 +207,7 @@ fn draw_time_series(root: &DrawingArea<SVGBackend<'_>, Shift>, trace: &Trace, ti
             }
         }
     }
-    let charge_mpa = trace.charge_pressure_pa * MPA_PER_PA;
-    if charge_mpa.is_finite() {
-        let style = BLACK.stroke_width(1);
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(time.start, charge_mpa), (time.end, charge_mpa)],
-                6,
-                4,
-                style,
-            ))?
-            .label("charge pressure P0")
-            .legend(legend_dashed(style));
-    }
+    draw_charge_pressure(&mut chart, trace, &time)?;
     draw_legend(&mut chart)?;
 
     // (c) commands: the pump current on the left axis, the valve openings on the right axis.
@@ -524,20 +512,7 @@ fn draw_run(root: &DrawingArea<SVGBackend<'_>, Shift>, trace: &Trace, title: &st
             }
         }
     }
-    let charge_mpa = trace.charge_pressure_pa * MPA_PER_PA;
-    if charge_mpa.is_finite() {
-        let style = BLACK.stroke_width(1);
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(time.start, charge_mpa), (time.end, charge_mpa)],
-                6,
-                4,
-                style,
-            ))?
-            .label("charge pressure P0")
-            .legend(legend_dashed(style));
-        // (Two points: a handful of dashes.)
-    }
+    draw_charge_pressure(&mut chart, trace, &time)?;
     draw_legend(&mut chart)?;
 
     let mut chart = panel(4, "valves", -0.05..1.05, "opening [0..1]")?;
@@ -610,6 +585,28 @@ fn configure_mesh<'a, DB: DrawingBackend + 'a>(
         mesh.x_desc(x_desc);
     }
     mesh.draw()
+}
+
+/// The charge pressure P0 as a dashed horizontal line over `time` (if it is finite).
+fn draw_charge_pressure<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    trace: &Trace,
+    time: &std::ops::Range<f64>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let charge_mpa = trace.charge_pressure_pa * MPA_PER_PA;
+    if charge_mpa.is_finite() {
+        let style = BLACK.stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(time.start, charge_mpa), (time.end, charge_mpa)],
+                6,
+                4,
+                style,
+            ))?
+            .label("charge pressure P0")
+            .legend(legend_dashed(style));
+    }
+    Ok(())
 }
 
 /// [`configure_mesh`] without the minor grid lines (each one is an SVG element), for the
