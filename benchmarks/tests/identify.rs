@@ -4,6 +4,8 @@
 //! (targets: mass within 5%, β scale within 15%, pump time constant within 15%, friction
 //! within 25%, delay exact). The same loop over the bus is `identify_over_udp.rs`.
 
+mod drawn_rig;
+
 use valveless_bench::export::EpisodeTable;
 use valveless_bench::identify::recording::Recording;
 use valveless_bench::identify::{self, Identification, preset_file};
@@ -12,20 +14,10 @@ use valveless_env::params::PlantParams;
 use valveless_env::scenario::Scenario;
 
 /// The built-in excitation with the rig's parameters drawn per seed (the plant's truth).
-fn drawn_rig(randomize: &str) -> Scenario {
+fn excitation_on(randomize: &str) -> Scenario {
     let text = Scenario::builtin_text("identify-excitation").unwrap().to_owned() + randomize;
     Scenario::from_toml_str(&text, "drawn rig").unwrap()
 }
-
-const RANDOMIZE: &str = r#"
-[randomize]
-moving_mass_kg = { uniform = [40.0, 157.8] }
-bulk_modulus_scale = { uniform = [0.5, 1.0] }
-friction_scale = { uniform = [0.7, 1.3] }
-pump_time_constant_s = { uniform = [0.15, 0.35] }
-dead_zone_scale = { uniform = [0.9, 1.1] }
-delay_periods = { uniform = [0, 2] }
-"#;
 
 /// The run of `pd` on the rig of `seed`, as a `show --csv` trace, and the rig's true parameters.
 fn record(scenario: &Scenario, seed: u64) -> (String, PlantParams) {
@@ -47,7 +39,7 @@ fn off(id: &Identification, name: &str, truth: f64) -> f64 {
 
 #[test]
 fn a_drawn_rig_is_recovered_from_its_trace_within_the_targets() {
-    let scenario = drawn_rig(RANDOMIZE);
+    let scenario = excitation_on(drawn_rig::RANDOMIZE);
     let testbed = config::preset("testbed").unwrap();
     let seed = 7;
     let (csv, truth) = record(&scenario, seed);

@@ -10,6 +10,8 @@
 //! takes its 54 s; a shorter record (22 s of the same parts was tried) trades the pump lag
 //! against a period of delay and misses the held-out bound.
 
+mod drawn_rig;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use valveless_bench::identify::recording::Recording;
@@ -34,17 +36,6 @@ amplitude_m = 0.08
 first_frequency_hz = 0.15
 second_frequency_hz = 0.35
 switch_s = 6.0
-"#;
-
-/// The drawn rig: the same draws in both files (the draws do not depend on the reference).
-const RIG: &str = r#"
-[randomize]
-moving_mass_kg = { uniform = [40.0, 157.8] }
-bulk_modulus_scale = { uniform = [0.5, 1.0] }
-friction_scale = { uniform = [0.7, 1.3] }
-pump_time_constant_s = { uniform = [0.15, 0.35] }
-dead_zone_scale = { uniform = [0.9, 1.1] }
-delay_periods = { uniform = [0, 2] }
 "#;
 
 const SEED: u64 = 5;
@@ -114,9 +105,9 @@ fn a_rig_nobody_described_is_identified_from_its_bus_log_and_replays_a_held_out_
     };
     let excitation_text = Scenario::builtin_text("identify-excitation").unwrap();
     let excitation = write("excitation.toml", excitation_text.to_owned());
-    let rig = write("rig.toml", excitation_text.to_owned() + RIG);
+    let rig = write("rig.toml", excitation_text.to_owned() + drawn_rig::RANDOMIZE);
     let two_sine = write("two-sine.toml", TWO_SINE.to_owned());
-    let rig_two_sine = write("rig-two-sine.toml", TWO_SINE.to_owned() + RIG);
+    let rig_two_sine = write("rig-two-sine.toml", TWO_SINE.to_owned() + drawn_rig::RANDOMIZE);
     let truth = Scenario::from_file(&rig).unwrap().sample(SEED).unwrap().params;
     assert_eq!(
         truth,
