@@ -68,10 +68,14 @@ pub struct RunResult {
     pub metrics: Metrics,
     /// Whether the run failed.
     pub failed: bool,
-    /// Why it failed.
+    /// Why it failed (or, for a run that is not applicable, why not).
     pub failure: Option<String>,
     /// The run's score (0 if failed).
     pub score: f64,
+    /// The controller needs hardware the scenario's circuit lacks (`vl` without flow-control
+    /// valves): the cell is listed, neither scored nor failed.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub not_applicable: bool,
 }
 
 /// One leaderboard row.
@@ -95,8 +99,14 @@ pub struct LeaderboardRow {
     pub failed_runs: usize,
     /// Runs with pressure oscillation.
     pub oscillating_runs: usize,
-    /// Total runs.
+    /// Total runs scored (the not-applicable ones aside).
     pub runs: usize,
+    /// Runs not applicable: the controller needs hardware the circuit lacks.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub not_applicable_runs: usize,
+    /// Scenarios whose every run was not applicable, in suite order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub not_applicable_scenarios: Vec<String>,
     /// Median controller update time over its runs [ns] (measured, not part of the score).
     pub compute_ns_per_update: f64,
     /// Mean score per scenario, in suite order.
@@ -116,6 +126,10 @@ pub struct LeaderboardRow {
     pub probability_of_improvement: Option<f64>,
     /// 95% confidence interval of `probability_of_improvement`, [low, high].
     pub probability_of_improvement_ci95: Option<[f64; 2]>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// A results file (`--json`).
@@ -453,6 +467,7 @@ pub fn run_scenario_with(
         failed: true,
         failure: None,
         score: 0.0,
+        not_applicable: false,
     };
     let episode = match scenario.sample(seed) {
         Ok(e) => e,
@@ -464,6 +479,12 @@ pub fn run_scenario_with(
     let params = episode.params;
     let mut c = match make(controller, &episode.nominal, config) {
         Ok(c) => c,
+        Err(e @ valveless_controllers::ControllerError::UnsupportedCircuit { .. }) => {
+            result.failed = false;
+            result.not_applicable = true;
+            result.failure = Some(format!("not applicable: {e}"));
+            return (result, None);
+        }
         Err(e) => {
             result.failure = Some(e.to_string());
             return (result, None);
@@ -553,7 +574,8 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
     let mut rows: Vec<LeaderboardRow> = controllers
         .iter()
         .map(|&c| {
-            let mine: Vec<&RunResult> = runs.iter().filter(|r| r.controller == c).collect();
+            let listed: Vec<&RunResult> = runs.iter().filter(|r| r.controller == c).collect();
+            let mine: Vec<&RunResult> = listed.iter().copied().filter(|r| !r.not_applicable).collect();
             let ok: Vec<&&RunResult> = mine.iter().filter(|r| !r.failed).collect();
             let mean =
                 |xs: &mut dyn Iterator<Item = f64>, n: usize| if n == 0 { 0.0 } else { xs.sum::<f64>() / n as f64 };
@@ -577,6 +599,15 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
                 failed_runs: mine.len() - ok.len(),
                 oscillating_runs: mine.iter().filter(|r| r.metrics.oscillation).count(),
                 runs: mine.len(),
+                not_applicable_runs: listed.len() - mine.len(),
+                not_applicable_scenarios: scenario_order
+                    .iter()
+                    .filter(|s| {
+                        listed.iter().any(|r| &r.scenario == *s)
+                            && listed.iter().all(|r| &r.scenario != *s || r.not_applicable)
+                    })
+                    .cloned()
+                    .collect(),
                 compute_ns_per_update: compute.get(compute.len() / 2).copied().unwrap_or(0.0),
                 scenario_scores: scenario_order
                     .iter()
@@ -674,7 +705,11 @@ pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
             r.failed_runs,
             r.oscillating_runs,
             r.chattering_runs,
-            r.runs,
+            if r.not_applicable_runs > 0 {
+                format!("{} (+{} n/a)", r.runs, r.not_applicable_runs)
+            } else {
+                r.runs.to_string()
+            },
             r.compute_ns_per_update
         );
     }
@@ -688,7 +723,12 @@ pub fn intervals_overlap(a: [f64; 2], b: [f64; 2]) -> bool {
 
 /// Scores per scenario as a Markdown table (controllers in leaderboard order).
 pub fn scenario_markdown(rows: &[LeaderboardRow]) -> String {
-    let Some(first) = rows.first() else {
+    // The columns of a row with every scenario scored (one without not-applicable cells).
+    let Some(first) = rows
+        .iter()
+        .find(|r| r.not_applicable_scenarios.is_empty())
+        .or(rows.first())
+    else {
         return String::new();
     };
     let names: Vec<&str> = first.scenario_scores.iter().map(|(s, _)| s.as_str()).collect();
@@ -701,6 +741,9 @@ pub fn scenario_markdown(rows: &[LeaderboardRow]) -> String {
         let cells: Vec<String> = names
             .iter()
             .map(|n| {
+                if r.not_applicable_scenarios.iter().any(|s| s == n) {
+                    return "n/a".into();
+                }
                 r.scenario_scores
                     .iter()
                     .find(|(s, _)| s == n)
@@ -770,6 +813,7 @@ mod tests {
             failed,
             failure: failed.then(|| "diverged".into()),
             score,
+            not_applicable: false,
         }
     }
 

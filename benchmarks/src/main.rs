@@ -383,6 +383,9 @@ fn run(cli: Cli) -> Result<(), BenchError> {
                 }
             };
             resolve_controllers(&controller)?;
+            // Refused, naming the circuit, if it needs hardware the scenario's circuit lacks.
+            let prior = suite.scenarios[index].scenario.sample(seed)?.nominal;
+            valveless_controllers::make(&controller, &prior, &serde_json::Value::Null)?;
             let result = run_one(&suite, &controller, index, seed);
             println!("{}", pretty_json(&result));
             if let Some(dir) = plot {

@@ -35,6 +35,7 @@ pub const SUITE_SCHEMA: &str = "valveless.suite/1";
 const BUILTIN: &[(&str, &str)] = &[
     ("thesis-v1", include_str!("../suites/thesis-v1.toml")),
     ("robustness-v1", include_str!("../suites/robustness-v1.toml")),
+    ("circuits-v1", include_str!("../suites/circuits-v1.toml")),
 ];
 
 /// One scenario of a suite, ready to sample.

@@ -223,3 +223,52 @@ fn the_figure_reproductions_write_json_and_one_plot_per_circuit() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(valveless_bench::regions::reproduce_figure("fig-4.13", 1).is_err());
 }
+
+#[test]
+fn circuits_v1_lists_vl_cells_on_circuits_without_flow_control_valves_as_not_applicable() {
+    use valveless_bench::bench::{leaderboard_markdown, rank, run_one, scenario_markdown};
+    use valveless_bench::suite::Suite;
+    let suite = Suite::load("circuits-v1").unwrap();
+    assert_eq!(suite.scenarios.len(), 52);
+    let mut runs = Vec::new();
+    for controller in ["p", "p+vl"] {
+        for index in 0..suite.scenarios.len() {
+            runs.push(run_one(&suite, controller, index, 1));
+        }
+    }
+    for r in &runs {
+        let shuttle = r.scenario.ends_with("-shuttle");
+        assert_eq!(r.not_applicable, r.controller == "p+vl" && !shuttle, "{r:?}");
+        if r.not_applicable {
+            let circuit = ["po-ideal", "po-common", "hewett"]
+                .into_iter()
+                .find(|c| r.scenario.ends_with(c))
+                .unwrap();
+            let why = r.failure.as_deref().unwrap();
+            assert!(!r.failed && why.contains(&format!("`{circuit}`")), "{r:?}");
+        }
+    }
+    let rows = rank(&runs, &suite);
+    let vl = rows.iter().find(|r| r.controller == "p+vl").unwrap();
+    assert_eq!(
+        (vl.runs, vl.not_applicable_runs, vl.not_applicable_scenarios.len()),
+        (13, 39, 39)
+    );
+    let scored: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.controller == "p+vl" && !r.not_applicable)
+        .map(|r| r.score)
+        .collect();
+    assert!(
+        (vl.score - scored.iter().sum::<f64>() / 13.0).abs() < 1e-9,
+        "the n/a cells are not scored"
+    );
+    let p = rows.iter().find(|r| r.controller == "p").unwrap();
+    assert_eq!((p.runs, p.not_applicable_runs), (52, 0));
+    assert!(leaderboard_markdown(&rows).contains("13 (+39 n/a)"));
+    let table = scenario_markdown(&rows);
+    assert!(
+        table.contains("two-sine-20kg-po-ideal") && table.contains("| n/a |"),
+        "{table}"
+    );
+}

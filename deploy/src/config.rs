@@ -364,6 +364,7 @@ mod tests {
                 failed: false,
                 failure: None,
                 score,
+                not_applicable: false,
             })
             .collect();
         let results = Results {
