@@ -672,6 +672,22 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
     rows
 }
 
+/// A controller spec as the leaderboard shows it: in backticks, each policy part followed by the
+/// base controller its manifest declares (`policy:policies/residual-sac` (on `hybrid+vl`)), so
+/// that no residual policy passes for a pure one.
+pub fn controller_label(spec: &str) -> String {
+    let bases: Vec<String> = spec
+        .split('+')
+        .filter_map(|part| part.trim().strip_prefix("policy:"))
+        .filter_map(valveless_controllers::policy::declared_base)
+        .collect();
+    if bases.is_empty() {
+        format!("`{spec}`")
+    } else {
+        format!("`{spec}` (on `{}`)", bases.join("`, `"))
+    }
+}
+
 /// The leaderboard as a Markdown table (also readable in a terminal). A rank followed by `≈`
 /// marks an entry whose score interval overlaps that of the entry ranked above it.
 pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
@@ -691,9 +707,9 @@ pub fn leaderboard_markdown(rows: &[LeaderboardRow]) -> String {
             _ => "–".into(),
         };
         out += &format!(
-            "| {}{tie} | `{}` | {:.1} | [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] | {p} | {:.2} | {:.2} | {} | {} | {} | {} | {:.0} |\n",
+            "| {}{tie} | {} | {:.1} | [{:.1}, {:.1}] | {:.1} [{:.1}, {:.1}] | {p} | {:.2} | {:.2} | {} | {} | {} | {} | {:.0} |\n",
             r.rank,
-            r.controller,
+            controller_label(&r.controller),
             r.score,
             r.score_ci95[0],
             r.score_ci95[1],

@@ -55,13 +55,36 @@ fn update(c: &mut Criterion) {
             })
         });
     }
-    for activation in ["relu", "tanh"] {
+    // The layout-2 network, then the delay-augmented layout of the committed policies (10
+    // commands, 4 position changes) alone and as a residual on hybrid+vl (the base's update
+    // included).
+    let history = ObservationLayout {
+        command_history: 10,
+        position_history: 4,
+        ..Default::default()
+    };
+    let based = ObservationLayout {
+        base_command: true,
+        ..history
+    };
+    for (name, layout, activation, base) in [
+        ("policy-2x64-relu", ObservationLayout::default(), "relu", None),
+        ("policy-2x64-tanh", ObservationLayout::default(), "tanh", None),
+        ("policy-2x64-history", history, "tanh", None),
+        ("policy-2x64-history-residual-on-hybrid+vl", based, "relu", Some("hybrid+vl")),
+    ] {
         let dir = export::TempDir::new("bench");
-        export::Export::random(ObservationLayout::default(), &[64, 64], activation, 1).write(dir.path());
+        let mut export = export::Export::random(layout, &[64, 64], activation, 1);
+        if let Some(base) = base {
+            export.base = Some(base);
+            export.pump_action = "correction";
+            export.correction_limit_ma = Some(300.0);
+        }
+        export.write(dir.path());
         let spec = format!("policy:{}", dir.str());
         let mut controller = make(&spec, &prior, &serde_json::Value::Null).unwrap();
         let mut k = 0u64;
-        group.bench_function(format!("policy-2x64-{activation}"), |b| {
+        group.bench_function(name, |b| {
             b.iter(|| {
                 k += 1;
                 let (measurement, reference) = &inputs[(k % 1000) as usize];

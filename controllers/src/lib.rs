@@ -43,10 +43,12 @@ pub mod proportional;
 pub mod registry;
 pub mod rls;
 pub mod singular_perturbation;
+pub mod task_base;
 pub mod virtual_leakage;
 pub mod virtual_leakage_pump;
 
 pub use registry::{controller_names, make};
+pub use task_base::base_factory;
 pub use valveless_env::params::PlantParams;
 pub use valveless_env::plant::Command;
 pub use valveless_env::reference::Reference;

@@ -44,10 +44,27 @@ pub fn make(
         });
     }
     let empty = serde_json::Value::Object(Default::default());
-    let parts = names
-        .iter()
-        .map(|name| make_one(name, prior, config.get(*name).unwrap_or(&empty)))
-        .collect::<Result<Vec<_>, _>>()?;
+    let mut parts = Vec::with_capacity(names.len());
+    for name in &names {
+        let part_config = config.get(*name).unwrap_or(&empty);
+        let Some(dir) = name.strip_prefix(POLICY_PREFIX) else {
+            parts.push(make_one(name, prior, part_config)?);
+            continue;
+        };
+        let policy = make_policy(name, dir, prior, part_config)?;
+        // A policy runs its base itself: composing the base's parts again would act twice.
+        let base_parts: Vec<&str> = policy.policy().base().map_or(Vec::new(), |b| b.split('+').map(str::trim).collect());
+        if let Some(twice) = names.iter().find(|n| base_parts.contains(n)) {
+            return Err(ControllerError::InvalidConfig {
+                controller: spec.into(),
+                message: format!(
+                    "`{name}` runs `{twice}` already (its base is `{}`): each part of a composite acts once",
+                    base_parts.join("+")
+                ),
+            });
+        }
+        parts.push(Box::new(policy));
+    }
     if let Some(map) = config.as_object() {
         if let Some(stray) = map.keys().find(|k| !names.contains(&k.as_str())) {
             return Err(ControllerError::InvalidConfig {
@@ -65,7 +82,7 @@ fn make_one(
     config: &serde_json::Value,
 ) -> Result<Box<dyn Controller>, ControllerError> {
     if let Some(dir) = name.strip_prefix(POLICY_PREFIX) {
-        return make_policy(name, dir, prior, config);
+        return Ok(Box::new(make_policy(name, dir, prior, config)?));
     }
     Ok(match name {
         "p" => Box::new(Proportional::new(parse::<ProportionalConfig>(name, config)?, prior)?),
@@ -107,7 +124,7 @@ fn make_policy(
     dir: &str,
     prior: &PlantParams,
     config: &serde_json::Value,
-) -> Result<Box<dyn Controller>, ControllerError> {
+) -> Result<PolicyController, ControllerError> {
     let empty = config.is_null() || config.as_object().is_some_and(|map| map.is_empty());
     if !empty {
         return Err(ControllerError::InvalidConfig {
@@ -121,7 +138,7 @@ fn make_policy(
             message: "no export directory after `policy:`".into(),
         });
     }
-    Ok(Box::new(PolicyController::load(dir, prior)?))
+    PolicyController::load(dir, prior)
 }
 
 fn parse<T: DeserializeOwned>(name: &str, config: &serde_json::Value) -> Result<T, ControllerError> {

@@ -6,7 +6,7 @@ mod common;
 use common::export::{Export, TempDir, Tensor, write_manifest, write_safetensors};
 use serde_json::{Value, json};
 use valveless_controllers::policy::{Policy, PolicyController};
-use valveless_controllers::{Command, Controller, ControllerError, Measurement, Reference, make};
+use valveless_controllers::{Command, Controller, ControllerError, Measurement, Reference, base_factory, make};
 use valveless_env::config;
 use valveless_env::env::Env;
 use valveless_env::observation::ObservationLayout;
@@ -164,7 +164,17 @@ fn every_invalid_export_is_refused_naming_the_file_and_the_field() {
             manifest: |m| m["observation"]["layout_version"] = json!(1),
             tensors: keep_tensors,
             file: "manifest.json",
-            says: &["`observation.layout_version` = 1", "layout version 2"],
+            says: &["layout_version", "reads layout versions [2, 3]"],
+        },
+        Case {
+            what: "history in a version-2 layout",
+            manifest: |m| {
+                m["observation"]["layout_version"] = json!(2);
+                m["observation"]["layout"]["command_history"] = json!(3);
+            },
+            tensors: keep_tensors,
+            file: "manifest.json",
+            says: &["`observation.layout_version` = 2", "of version 3"],
         },
         Case {
             what: "renamed field",
@@ -434,7 +444,8 @@ fn unreadable_files_and_bad_json_are_refused_naming_the_file() {
 /// commands the task applied.
 fn task_commands(dir: &TempDir, config: TaskConfig, seed: u64) -> Vec<Command> {
     let mut policy = Policy::load(dir.path()).unwrap();
-    let mut task = Task::new(Scenario::builtin("randomized").unwrap(), config, seed).unwrap();
+    let mut task =
+        Task::with_bases(Scenario::builtin("randomized").unwrap(), config, seed, &base_factory).unwrap();
     let mut observation = vec![0.0f32; task.observation_size()];
     let mut commands = Vec::new();
     while !task.is_done() {
@@ -473,31 +484,54 @@ fn the_controller_commands_bitwise_what_the_task_applies_for_the_same_policy() {
         preview_steps: 3,
         preview_stride: 2,
         valve_actions: true,
+        ..Default::default()
     };
-    for (layout, pump_action, seed) in [
-        (ObservationLayout::default(), PumpAction::Displacement, 5),
-        (valve_layout, PumpAction::Current, 6),
+    let history = ObservationLayout {
+        command_history: 10,
+        position_history: 4,
+        ..Default::default()
+    };
+    let with_base = ObservationLayout {
+        base_command: true,
+        ..history
+    };
+    for (layout, pump_action, base, seed) in [
+        (ObservationLayout::default(), PumpAction::Displacement, None, 5),
+        (valve_layout, PumpAction::Current, None, 6),
+        (history, PumpAction::Displacement, None, 7),
+        (with_base, PumpAction::Displacement, Some("vl"), 8),
+        (with_base, PumpAction::Correction, Some("hybrid+vl"), 9),
     ] {
         let mut export = Export::random(layout, &[64, 64], "relu", seed);
         export.pump_action = match pump_action {
             PumpAction::Current => "current",
             PumpAction::Displacement => "displacement",
+            PumpAction::Correction => "correction",
         };
+        export.base = base;
+        let correction_limit_ma = 300.0;
+        if pump_action == PumpAction::Correction {
+            export.correction_limit_ma = Some(correction_limit_ma);
+        }
         let dir = written(&export, "task");
         let config = TaskConfig {
             preview_steps: layout.preview_steps,
             preview_stride: layout.preview_stride,
             valve_actions: layout.valve_actions,
+            command_history: layout.command_history,
+            position_history: layout.position_history,
+            base: base.map(String::from),
+            correction_limit_ma,
             pump_action,
             terminate_on_safety_event: false,
             ..Default::default()
         };
-        let by_task = task_commands(&dir, config, seed);
+        let by_task = task_commands(&dir, config.clone(), seed);
         let nominal = Scenario::builtin("randomized").unwrap().sample(seed).unwrap().nominal;
         let mut controller = PolicyController::load(dir.str(), &nominal).unwrap();
         let by_controller = benchmark_commands(&mut controller, seed);
         assert_eq!(by_task.len(), 2000);
-        assert_eq!(by_controller, by_task, "{layout:?}");
+        assert_eq!(by_controller, by_task, "{layout:?} {base:?}");
         let distinct = by_task
             .iter()
             .filter(|c| c.pump_current_ma != by_task[0].pump_current_ma)
@@ -513,6 +547,61 @@ fn the_controller_commands_bitwise_what_the_task_applies_for_the_same_policy() {
         );
         let other_seed = task_commands(&dir, config, seed + 100);
         assert_ne!(other_seed, by_task, "another episode, other commands");
+    }
+}
+
+#[test]
+fn a_residual_policy_corrects_its_base_by_at_most_its_limit() {
+    let layout = ObservationLayout {
+        base_command: true,
+        ..Default::default()
+    };
+    let mut export = Export::random(layout, &[16], "tanh", 21);
+    export.pump_action = "correction";
+    export.base = Some("hybrid+vl");
+    export.correction_limit_ma = Some(250.0);
+    let dir = written(&export, "residual");
+    let nominal = Scenario::builtin("randomized").unwrap().sample(3).unwrap().nominal;
+    let mut residual = PolicyController::load(dir.str(), &nominal).unwrap();
+    let mut base = make("hybrid+vl", &nominal, &Value::Null).unwrap();
+    let ours = benchmark_commands(&mut residual, 3);
+    let theirs = benchmark_commands(base.as_mut(), 3);
+    let largest = ours
+        .iter()
+        .zip(&theirs)
+        .map(|(a, b)| (a.pump_current_ma - b.pump_current_ma).abs())
+        .fold(0.0, f64::max);
+    // The runs part ways (another command, another plant state), so compare one period where
+    // both saw the same measurement: the first.
+    assert!((ours[0].pump_current_ma - theirs[0].pump_current_ma).abs() <= 250.0);
+    assert_eq!((ours[0].valve_a, ours[0].valve_b), (theirs[0].valve_a, theirs[0].valve_b));
+    assert!(largest > 0.0, "the correction acts");
+    let e = make(&format!("policy:{}+vl", dir.str()), &nominal, &Value::Null)
+        .err()
+        .expect("vl twice")
+        .to_string();
+    assert!(e.contains("runs `vl` already"), "{e}");
+    for (edit, expected) in [
+        (json!({"base": null}), "a policy with a base observes its command"),
+        (json!({"action": {"correction_limit_ma": null}}), "needs `action.correction_limit_ma`"),
+        (json!({"base": "policy:x"}), "not a policy"),
+        (json!({"base": "pid"}), "unknown controller `pid`"),
+    ] {
+        let mut manifest = export.manifest();
+        for (key, value) in edit.as_object().unwrap() {
+            match (manifest.get_mut(key), value.as_object()) {
+                (Some(Value::Object(inner)), Some(fields)) => inner.extend(fields.clone()),
+                _ => {
+                    manifest[key] = value.clone();
+                }
+            }
+        }
+        write_manifest(dir.path(), &manifest);
+        let e = match PolicyController::load(dir.str(), &nominal) {
+            Ok(_) => panic!("{edit} loads"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains(expected), "{edit}: {e}");
     }
 }
 

@@ -14,6 +14,7 @@
 //! - [`env`]: one control period = ZOH command → plant → sensors, with energy accounting;
 //! - [`observation`]: the observation and action table of learning agents (DESIGN §5);
 //! - [`task`]: observation, action, reward and episode end for learning agents (DESIGN §4);
+//! - [`base`]: a classical controller inside the task (the `vl` loop or a residual's base);
 //! - [`info`]: the true state, energy account, reward terms and safety events of a step;
 //! - [`vector`]: many tasks stepped in one call, in parallel (on its own worker threads).
 //!
@@ -26,6 +27,7 @@
 //! plant.advance(&Command::default(), 0.02);
 //! ```
 
+pub mod base;
 pub mod config;
 pub mod env;
 pub mod error;

@@ -19,6 +19,17 @@
 //! | `pressure_a`, `pressure_b` (gauge) | Pa | 0 | 10 MPa | [−1 MPa, 100 MPa] |
 //! | `shaft_speed` | rpm | 0 | 1000 | [−10 000, 10 000] |
 //! | `previous_pump_action` (and `previous_valve_a/b_action`) | 1 | 0 | 1 | [−1, 1] |
+//! | `sent_pump_command_k` (k = 1…`command_history`: the pump current sent k periods ago, of i_max) | 1 | 0 | 1 | [−1, 1] |
+//! | `position_change_k` (k = 1…`position_history`: x_now − x k periods ago, measured) | m | 0 | 0.01 | [−100, 100] |
+//! | `base_pump_command` (with a base controller: its pump current this period, of i_max) | 1 | 0 | 1 | [−10, 10] |
+//!
+//! **Delay.** A loop whose measurements arrive D periods late is Markov again in the state
+//! augmented with the last D commands sent (the delay-augmented state of the control
+//! literature): the commands still on their way to the measured output. `sent_pump_command_k`
+//! holds them, and `position_change_k` the measured motion, from which a memoryless policy reads
+//! velocity and acceleration, which a single position cannot show. Both are off (0) by default;
+//! a layout of version 2 is the version-3 layout with both at 0 and no base command, and reads
+//! the same.
 //!
 //! The error integral `I_k = λ·I_(k−1) + e_k·dt`, `λ = exp(−dt/τ)`, is what lets a policy remove
 //! a steady-state offset (friction, leakage, a load it cannot see), as the integral action of a
@@ -38,8 +49,14 @@ use crate::reference::Reference;
 use crate::sensors::Measurement;
 use serde::{Deserialize, Serialize};
 
-/// Version of the layout; a policy trained on another version is refused.
-pub const LAYOUT_VERSION: u32 = 2;
+/// Version of the layout; a policy trained on another version is refused, but for
+/// [`READABLE_LAYOUT_VERSIONS`].
+pub const LAYOUT_VERSION: u32 = 3;
+/// Versions whose layouts this build reads: version 2 is version 3 without command history,
+/// position history and base command ([`ObservationLayout::is_version_2`]).
+pub const READABLE_LAYOUT_VERSIONS: [u32; 2] = [2, 3];
+/// Most periods of command or position history an observation may hold.
+pub const MAX_HISTORY: usize = 16;
 /// Time constant τ of the leaky error integral [s].
 pub const ERROR_INTEGRAL_TIME_CONSTANT_S: f64 = 2.0;
 
@@ -102,6 +119,21 @@ const ACTION: Quantity = Quantity {
     low: -1.0,
     high: 1.0,
 };
+const POSITION_CHANGE: Quantity = Quantity {
+    unit: "m",
+    offset: 0.0,
+    scale: 0.01,
+    low: -1.0,
+    high: 1.0,
+};
+/// A base controller's command may ask for more than the driver gives (it saturates at i_max).
+const BASE_COMMAND: Quantity = Quantity {
+    unit: "1",
+    offset: 0.0,
+    scale: 1.0,
+    low: -10.0,
+    high: 10.0,
+};
 
 impl Quantity {
     fn normalize(&self, value: f64) -> f32 {
@@ -146,16 +178,21 @@ pub enum PumpAction {
     Current,
     /// Displacement demand a, sent through the nominal dead-zone inverse (§7.1).
     Displacement,
+    /// A bounded correction a·`correction_limit_ma` [mA] of a base controller's current (a
+    /// residual policy): no dead-zone inverse, since the base already compensates it.
+    Correction,
 }
 
 /// The action: its size and how it maps to a [`Command`] and back.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ActionMapping {
     /// Pump action mapping.
     pub pump_action: PumpAction,
     /// Also act on the two flow-control valves (action size 3 instead of 1).
     pub valve_actions: bool,
+    /// Largest correction of [`PumpAction::Correction`] [mA]; unused by the other mappings.
+    pub correction_limit_ma: f64,
 }
 
 impl ActionMapping {
@@ -201,6 +238,7 @@ impl ActionMapping {
                     a(0).signum() * (i_a + a(0).abs() * (i_b - i_a))
                 }
             }
+            PumpAction::Correction => a(0) * self.correction_limit_ma,
         };
         let valve = |k: usize| if self.valve_actions { 0.5 * (a(k) + 1.0) } else { 0.0 };
         Command {
@@ -217,6 +255,10 @@ impl ActionMapping {
         let pump = match self.pump_action {
             PumpAction::Current => command.pump_current_ma / prior.pump.max_current_ma,
             PumpAction::Displacement => prior.pump_dead_zone(command.pump_current_ma),
+            PumpAction::Correction if self.correction_limit_ma > 0.0 => {
+                command.pump_current_ma / self.correction_limit_ma
+            }
+            PumpAction::Correction => 0.0,
         };
         let valve = |w: f64| if self.valve_actions { 2.0 * w - 1.0 } else { 0.0 };
         [pump, valve(command.valve_a), valve(command.valve_b)].map(|a| a.clamp(-1.0, 1.0))
@@ -233,6 +275,13 @@ pub struct ObservationLayout {
     pub preview_stride: usize,
     /// Whether the previous valve actions are observed (the task acts on the valves).
     pub valve_actions: bool,
+    /// Pump commands sent in the last periods, newest first (≤ [`MAX_HISTORY`]). Default 0.
+    pub command_history: usize,
+    /// Changes of the measured position over the last periods (≤ [`MAX_HISTORY`]). Default 0.
+    pub position_history: usize,
+    /// Whether the base controller's pump command of the period is observed (a policy with a
+    /// base). Default false.
+    pub base_command: bool,
 }
 
 impl Default for ObservationLayout {
@@ -241,6 +290,9 @@ impl Default for ObservationLayout {
             preview_steps: 5,
             preview_stride: 5,
             valve_actions: false,
+            command_history: 0,
+            position_history: 0,
+            base_command: false,
         }
     }
 }
@@ -248,7 +300,16 @@ impl Default for ObservationLayout {
 impl ObservationLayout {
     /// Number of observation entries.
     pub fn size(&self) -> usize {
-        8 + self.preview_steps + if self.valve_actions { 3 } else { 1 }
+        8 + self.preview_steps
+            + if self.valve_actions { 3 } else { 1 }
+            + self.command_history
+            + self.position_history
+            + usize::from(self.base_command)
+    }
+
+    /// Whether this layout is also a layout of version 2 (no history, no base command).
+    pub fn is_version_2(&self) -> bool {
+        self.command_history == 0 && self.position_history == 0 && !self.base_command
     }
 
     /// Future reference samples (one per period) the observation needs.
@@ -273,6 +334,15 @@ impl ObservationLayout {
             fields.push(ACTION.field("previous_valve_a_action".into()));
             fields.push(ACTION.field("previous_valve_b_action".into()));
         }
+        for k in 1..=self.command_history {
+            fields.push(ACTION.field(format!("sent_pump_command_{k}")));
+        }
+        for k in 1..=self.position_history {
+            fields.push(POSITION_CHANGE.field(format!("position_change_{k}")));
+        }
+        if self.base_command {
+            fields.push(BASE_COMMAND.field("base_pump_command".into()));
+        }
         fields
     }
 }
@@ -286,6 +356,12 @@ pub struct Observer {
     period_s: f64,
     error_integral_m_s: f64,
     previous_action: [f64; 3],
+    /// Pump commands sent, of i_max, newest first.
+    sent_commands: [f64; MAX_HISTORY],
+    /// Measured positions [m], newest first; `None` before the first measurement of an episode.
+    positions: Option<[f64; MAX_HISTORY + 1]>,
+    /// The base controller's pump command of the period, of i_max.
+    base_pump_command: f64,
 }
 
 impl Observer {
@@ -297,6 +373,9 @@ impl Observer {
             period_s,
             error_integral_m_s: 0.0,
             previous_action: [0.0; 3],
+            sent_commands: [0.0; MAX_HISTORY],
+            positions: None,
+            base_pump_command: 0.0,
         }
     }
 
@@ -309,20 +388,38 @@ impl Observer {
     pub fn reset(&mut self) {
         self.error_integral_m_s = 0.0;
         self.previous_action = [0.0; 3];
+        self.sent_commands = [0.0; MAX_HISTORY];
+        self.positions = None;
+        self.base_pump_command = 0.0;
     }
 
     /// Takes in the measurement of a new period (once per period, before [`Observer::write`]).
+    /// Before the first measurement of an episode the rod counts as having rested there.
     pub fn sense(&mut self, measurement: &Measurement, reference: &Reference) {
         let error = reference.position_m - measurement.position_m;
         self.error_integral_m_s = self.decay * self.error_integral_m_s + error * self.period_s;
+        let x = measurement.position_m;
+        let positions = self.positions.get_or_insert([x; MAX_HISTORY + 1]);
+        positions.copy_within(..MAX_HISTORY, 1);
+        positions[0] = x;
     }
 
-    /// Remembers the action taken (clamped to [−1, 1]; entries past the action size ignored).
-    pub fn acted(&mut self, action: &[f64]) {
+    /// Remembers the action taken (clamped to [−1, 1]; entries past the action size ignored)
+    /// and the pump current sent for it, `sent_pump_command` of i_max (clamped to [−1, 1], the
+    /// driver's saturation).
+    pub fn acted(&mut self, action: &[f64], sent_pump_command: f64) {
         let n = if self.layout.valve_actions { 3 } else { 1 };
         for (slot, &a) in self.previous_action[..n].iter_mut().zip(action) {
             *slot = a.clamp(-1.0, 1.0);
         }
+        self.sent_commands.copy_within(..MAX_HISTORY - 1, 1);
+        self.sent_commands[0] = sent_pump_command.clamp(-1.0, 1.0);
+    }
+
+    /// The base controller's pump command of this period, of i_max (after [`Observer::sense`],
+    /// before [`Observer::write`]).
+    pub fn set_base_command(&mut self, base_pump_command: f64) {
+        self.base_pump_command = base_pump_command;
     }
 
     /// Writes the observation into `out` (length [`ObservationLayout::size`]). `preview[j]` is the
@@ -354,6 +451,17 @@ impl Observer {
         for &a in &self.previous_action[..n] {
             push(ACTION.normalize(a));
         }
+        for &c in &self.sent_commands[..self.layout.command_history] {
+            push(ACTION.normalize(c));
+        }
+        let x = measurement.position_m;
+        let positions = self.positions.unwrap_or([x; MAX_HISTORY + 1]);
+        for &past in &positions[1..=self.layout.position_history] {
+            push(POSITION_CHANGE.normalize(x - past));
+        }
+        if self.layout.base_command {
+            push(BASE_COMMAND.normalize(self.base_pump_command));
+        }
     }
 }
 
@@ -367,6 +475,7 @@ mod tests {
             preview_steps: 2,
             preview_stride: 3,
             valve_actions: true,
+            ..Default::default()
         };
         let mut observer = Observer::new(layout, 0.02);
         let m = Measurement {
@@ -388,7 +497,7 @@ mod tests {
             })
             .collect();
         observer.sense(&m, &r);
-        observer.acted(&[0.4, -0.2, 2.0]);
+        observer.acted(&[0.4, -0.2, 2.0], 0.3);
         let mut out = vec![0.0; layout.size()];
         observer.write(&m, &r, &preview, &mut out);
         let fields = layout.fields();
@@ -408,6 +517,49 @@ mod tests {
             "a fixed scale, not the nominal speed"
         );
         assert_eq!(value("previous_valve_b_action"), 1.0, "clamped");
+    }
+
+    #[test]
+    fn histories_hold_the_commands_sent_and_the_measured_motion_newest_first() {
+        let layout = ObservationLayout {
+            command_history: 3,
+            position_history: 2,
+            base_command: true,
+            ..Default::default()
+        };
+        let mut observer = Observer::new(layout, 0.02);
+        let r = Reference::default();
+        let at = |x: f64| Measurement {
+            position_m: x,
+            ..Default::default()
+        };
+        let fields = layout.fields();
+        let mut out = vec![0.0; layout.size()];
+        let value = |out: &[f32], name: &str| {
+            let (i, f) = fields.iter().enumerate().find(|(_, f)| f.name == name).unwrap();
+            f64::from(out[i]) * f.scale + f.offset
+        };
+        observer.sense(&at(0.10), &r);
+        observer.write(&at(0.10), &r, &[], &mut out);
+        assert_eq!(value(&out, "position_change_2"), 0.0, "at rest before the first period");
+        for (x, sent) in [(0.11, 0.5), (0.13, -2.0), (0.16, 0.25)] {
+            observer.acted(&[0.0], sent);
+            observer.sense(&at(x), &r);
+        }
+        observer.set_base_command(-1.5);
+        observer.write(&at(0.16), &r, &[], &mut out);
+        assert_eq!(value(&out, "sent_pump_command_1"), 0.25);
+        assert_eq!(value(&out, "sent_pump_command_2"), -1.0, "clamped: the driver saturates");
+        assert_eq!(value(&out, "sent_pump_command_3"), 0.5);
+        assert!((value(&out, "position_change_1") - 0.03).abs() < 1e-8);
+        assert!((value(&out, "position_change_2") - 0.05).abs() < 1e-8);
+        assert_eq!(value(&out, "base_pump_command"), -1.5, "not clamped: what the base asked");
+        observer.reset();
+        observer.sense(&at(0.2), &r);
+        observer.write(&at(0.2), &r, &[], &mut out);
+        assert_eq!(value(&out, "sent_pump_command_1"), 0.0, "a reset forgets the commands");
+        assert_eq!(value(&out, "position_change_1"), 0.0);
+        assert!(!layout.is_version_2() && ObservationLayout::default().is_version_2());
     }
 
     #[test]
@@ -446,6 +598,7 @@ mod tests {
             let mapping = ActionMapping {
                 pump_action,
                 valve_actions: true,
+                correction_limit_ma: 0.0,
             };
             let command = mapping.command(&[0.5, -0.5, 3.0], &prior);
             assert_eq!(command.valve_b, 1.0, "clamped to fully open");

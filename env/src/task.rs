@@ -11,10 +11,18 @@
 //! **Reward**: minus a cost, every term weighted ([`RewardWeights`]), with e the true tracking
 //! error, a the pump action and Δi the change of the commanded pump current:
 //!
-//! `w_tracking·ln(1 + |e|/e_scale) + w_effort·a² + w_rate·|Δi|/i_max + w_oscillation·min(Δp_pp/1 MPa, 1) + w_energy·min(E_pump/(P_scale·dt), 1)`
+//! `w_tracking·ln(1 + |e|/e_scale) + w_effort·a² + w_rate·|Δi|/i_max + w_chatter·c_k + w_oscillation·min(Δp_pp/1 MPa, 1) + w_oscillation_flag·[Δp_pp > 0.5 MPa] + w_energy·min(E_pump/(P_scale·dt), 1)`
 //!
 //! where Δp_pp is the largest peak-to-peak line pressure inside the period and E_pump the pump
 //! energy delivered in the period.
+//!
+//! The chatter and oscillation-flag terms are the benchmark's score factors taken per period
+//! (`docs/metrics.md`): c_k = (|ī_k − ī_(k−1)| − |y_k − y_(k−1)|)/i_max is period k's share of
+//! `command_chatter_per_s`, the command's travel that the pump's first-order lag y (τ_p of the
+//! true pump, y_k = y_(k−1) + α·(ī_(k−1) − y_(k−1)), α = 1 − e^(−T/τ_p)) does not follow, so
+//! its sum over an episode is the metric times i_max·N·T; and [Δp_pp > 0.5 MPa] is the
+//! in-period excursion that the oscillation criterion counts (Tables 5.2/5.3). Both weigh 0 by
+//! default.
 //!
 //! - The logarithm is sharp at zero (a 0.1 mm offset still costs) and keeps a gradient at large
 //!   errors (a squared error saturated at e_scale gives none past it), while bounded by the
@@ -30,9 +38,10 @@
 //! above the largest per-period cost of the default weights on the testbed, so ending early never
 //! pays. The episode is `truncated` at its scenario duration.
 
+use crate::base::{BaseController, BaseFactory, combine, no_base_controllers};
 use crate::env::Env;
 use crate::error::{EnvError, Result};
-use crate::observation::{ActionMapping, ObservationLayout, Observer};
+use crate::observation::{ActionMapping, MAX_HISTORY, ObservationLayout, Observer};
 pub use crate::observation::{ObservationField, PumpAction};
 use crate::plant::{Command, EnergyAccount, PlantState, StepEvents};
 use crate::scenario::{MAX_EPISODE_PERIODS, Scenario};
@@ -52,8 +61,12 @@ pub struct RewardWeights {
     pub effort: f64,
     /// Weight of the pump current's change |Δi|/i_max (its total variation). Default 1.
     pub rate: f64,
+    /// Weight of the per-period command chatter c_k (the score's smoothness measure). Default 0.
+    pub chatter: f64,
     /// Weight of the in-period pressure oscillation. Default 0.5.
     pub oscillation: f64,
+    /// Weight of a period whose pressure excursion the oscillation criterion counts. Default 0.
+    pub oscillation_flag: f64,
     /// Weight of the pump energy delivered. Default 0.01.
     pub energy: f64,
     /// Power scale of the energy term [W]. Default 1000 W.
@@ -71,7 +84,9 @@ impl Default for RewardWeights {
             error_scale_m: 0.01,
             effort: 0.01,
             rate: 1.0,
+            chatter: 0.0,
             oscillation: 0.5,
+            oscillation_flag: 0.0,
             energy: 0.01,
             power_scale_w: 1000.0,
             safety_penalty_per_step: 7.0,
@@ -81,9 +96,14 @@ impl Default for RewardWeights {
 
 /// Most future reference samples an observation may hold.
 pub const MAX_PREVIEW_STEPS: usize = 1000;
+/// Pressure excursion within a period that the oscillation criterion counts [Pa] (the
+/// benchmark's `OSCILLATION_PEAK_TO_PEAK_PA`, Tables 5.2/5.3).
+pub const OSCILLATION_PEAK_TO_PEAK_PA: f64 = 0.5e6;
+/// Default largest correction of a residual policy [mA]: a fifth of the testbed's ±2 A drive.
+pub const DEFAULT_CORRECTION_LIMIT_MA: f64 = 400.0;
 
 /// Options of a [`Task`].
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TaskConfig {
     /// Number of future reference samples in the observation. Default 5.
@@ -94,6 +114,18 @@ pub struct TaskConfig {
     pub pump_action: PumpAction,
     /// Also act on the two flow-control valves (action size 3 instead of 1).
     pub valve_actions: bool,
+    /// Pump commands sent in the last periods in the observation ([`crate::observation`]).
+    /// Default 0.
+    pub command_history: usize,
+    /// Changes of the measured position over the last periods in the observation. Default 0.
+    pub position_history: usize,
+    /// A controller that runs beside the policy ([`crate::base`]): `"vl"` (the valve loop while
+    /// the policy drives the pump) or the base of a residual policy (`"hybrid+vl"`, with
+    /// `pump_action = "correction"`). Default none.
+    pub base: Option<String>,
+    /// Largest correction of `pump_action = "correction"` [mA]. Default
+    /// [`DEFAULT_CORRECTION_LIMIT_MA`].
+    pub correction_limit_ma: f64,
     /// Reward weights.
     pub reward: RewardWeights,
     /// Whether safety events end the episode. Default true.
@@ -107,6 +139,10 @@ impl Default for TaskConfig {
             preview_stride: 5,
             pump_action: PumpAction::Current,
             valve_actions: false,
+            command_history: 0,
+            position_history: 0,
+            base: None,
+            correction_limit_ma: DEFAULT_CORRECTION_LIMIT_MA,
             reward: RewardWeights::default(),
             terminate_on_safety_event: true,
         }
@@ -122,7 +158,9 @@ impl TaskConfig {
             ("reward.error_scale_m", w.error_scale_m, true),
             ("reward.effort", w.effort, false),
             ("reward.rate", w.rate, false),
+            ("reward.chatter", w.chatter, false),
             ("reward.oscillation", w.oscillation, false),
+            ("reward.oscillation_flag", w.oscillation_flag, false),
             ("reward.energy", w.energy, false),
             ("reward.power_scale_w", w.power_scale_w, true),
             ("reward.safety_penalty_per_step", w.safety_penalty_per_step, false),
@@ -157,6 +195,46 @@ impl TaskConfig {
                 reason: format!("must be ≤ {MAX_EPISODE_PERIODS} periods, the longest episode"),
             });
         }
+        for (field, value) in [
+            ("command_history", self.command_history),
+            ("position_history", self.position_history),
+        ] {
+            if value > MAX_HISTORY {
+                return Err(EnvError::InvalidValue {
+                    origin: "task config".into(),
+                    field: field.into(),
+                    value: value.to_string(),
+                    reason: format!("must be ≤ {MAX_HISTORY} periods"),
+                });
+            }
+        }
+        if !(self.correction_limit_ma.is_finite() && self.correction_limit_ma > 0.0) {
+            return Err(EnvError::InvalidValue {
+                origin: "task config".into(),
+                field: "correction_limit_ma".into(),
+                value: self.correction_limit_ma.to_string(),
+                reason: "must be finite and > 0".into(),
+            });
+        }
+        match (&self.base, self.pump_action) {
+            (None, PumpAction::Correction) => {
+                return Err(EnvError::InvalidValue {
+                    origin: "task config".into(),
+                    field: "pump_action".into(),
+                    value: "correction".into(),
+                    reason: "corrects a base controller's command: set `base` (e.g. \"hybrid+vl\")".into(),
+                });
+            }
+            (Some(base), _) if base.trim().is_empty() || base.contains("policy:") => {
+                return Err(EnvError::InvalidValue {
+                    origin: "task config".into(),
+                    field: "base".into(),
+                    value: format!("{base:?}"),
+                    reason: "must name classical controllers (e.g. \"vl\" or \"hybrid+vl\"), not a policy".into(),
+                });
+            }
+            _ => {}
+        }
         if self.preview_steps > 0 && self.preview_stride == 0 {
             return Err(EnvError::InvalidValue {
                 origin: "task config".into(),
@@ -179,6 +257,9 @@ impl TaskConfig {
             preview_steps: self.preview_steps,
             preview_stride: self.preview_stride,
             valve_actions: self.valve_actions,
+            command_history: self.command_history,
+            position_history: self.position_history,
+            base_command: self.base.is_some(),
         }
     }
 
@@ -187,6 +268,7 @@ impl TaskConfig {
         ActionMapping {
             pump_action: self.pump_action,
             valve_actions: self.valve_actions,
+            correction_limit_ma: self.correction_limit_ma,
         }
     }
 }
@@ -218,8 +300,12 @@ pub struct RewardTerms {
     pub effort: f64,
     /// Rate cost (weighted).
     pub rate: f64,
+    /// Chatter cost (weighted).
+    pub chatter: f64,
     /// Oscillation cost (weighted).
     pub oscillation: f64,
+    /// Oscillation-flag cost (weighted).
+    pub oscillation_flag: f64,
     /// Energy cost (weighted).
     pub energy: f64,
     /// Safety penalty (0 unless terminated).
@@ -227,7 +313,7 @@ pub struct RewardTerms {
 }
 
 /// A scenario turned into a reinforcement-learning task; see the module docs.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Task {
     scenario: Scenario,
     config: TaskConfig,
@@ -236,6 +322,10 @@ pub struct Task {
     observer: Observer,
     /// Pump current of the last command [mA] (0 at the start of an episode).
     previous_current_ma: f64,
+    /// The pump's lag output y of the chatter term [mA] (`None` before the first command).
+    lagged_current_ma: Option<f64>,
+    /// The controller beside the policy and its command for the current period.
+    base: Option<(Box<dyn BaseController>, Command)>,
     last_terms: RewardTerms,
     done: bool,
 }
@@ -243,22 +333,55 @@ pub struct Task {
 impl Task {
     /// A task on `scenario`; the first episode is the one `scenario.sample(seed)` draws (the
     /// benchmark's episode for `seed`).
+    /// A task whose config names a `base` needs [`Task::with_bases`].
     pub fn new(scenario: Scenario, config: TaskConfig, seed: u64) -> Result<Self> {
+        Self::with_bases(scenario, config, seed, &no_base_controllers)
+    }
+
+    /// [`Task::new`], building the config's `base` controller (if any) with `bases` for the
+    /// scenario's nominal plant.
+    pub fn with_bases(scenario: Scenario, config: TaskConfig, seed: u64, bases: &BaseFactory) -> Result<Self> {
         config.validate()?;
         let env = Env::new(scenario.sample(seed)?);
-        let mut observer = Observer::new(config.layout(), env.period_s());
-        let o = env.observation();
-        observer.sense(&o.measurement, &o.reference);
-        Ok(Self {
+        let base = match &config.base {
+            Some(spec) => {
+                let controller = bases(spec, &env.episode().nominal).map_err(|reason| EnvError::InvalidValue {
+                    origin: "task config".into(),
+                    field: "base".into(),
+                    value: format!("{spec:?}"),
+                    reason,
+                })?;
+                Some((controller, Command::default()))
+            }
+            None => None,
+        };
+        let observer = Observer::new(config.layout(), env.period_s());
+        let mut task = Self {
             scenario,
             config,
             env,
             episode_seeds: Pcg64Mcg::seed_from_u64(seed),
             observer,
             previous_current_ma: 0.0,
+            lagged_current_ma: None,
+            base,
             last_terms: RewardTerms::default(),
             done: false,
-        })
+        };
+        task.sense();
+        Ok(task)
+    }
+
+    /// Takes in the period's measurement: the observer's, and the base controller's command.
+    fn sense(&mut self) {
+        let o = self.env.observation();
+        self.observer.sense(&o.measurement, &o.reference);
+        if let Some((base, command)) = &mut self.base {
+            let preview = self.env.reference_preview(base.preview_periods());
+            *command = base.command(&o.measurement, &o.reference, preview, self.env.period_s());
+            let i_max = self.env.episode().nominal.pump.max_current_ma;
+            self.observer.set_base_command(command.pump_current_ma / i_max);
+        }
     }
 
     /// Starts a new episode: with `Some(seed)` the episode `scenario.sample(seed)` (and the
@@ -276,8 +399,11 @@ impl Task {
         self.env.renew(episode);
         self.observer.reset();
         self.previous_current_ma = 0.0;
-        let o = self.env.observation();
-        self.observer.sense(&o.measurement, &o.reference);
+        self.lagged_current_ma = None;
+        if let Some((base, _)) = &mut self.base {
+            base.reset();
+        }
+        self.sense();
         self.last_terms = RewardTerms::default();
         self.done = false;
         Ok(())
@@ -311,11 +437,20 @@ impl Task {
     }
 
     /// The command an action asks for (clamped to [−1, 1]; a wrong length or a non-finite entry
-    /// is an error).
+    /// is an error), the base controller's command of the period added.
     pub fn command(&self, action: &[f32]) -> Result<Command> {
         let mapping = self.config.actions();
         mapping.check(action)?;
-        Ok(mapping.command(action, &self.env.episode().nominal))
+        let own = mapping.command(action, &self.env.episode().nominal);
+        Ok(match &self.base {
+            Some((_, base)) => combine(base, &own),
+            None => own,
+        })
+    }
+
+    /// The base controller's command of the current period (none without a base).
+    pub fn base_command(&self) -> Option<&Command> {
+        self.base.as_ref().map(|(_, command)| command)
     }
 
     /// Runs one control period with `action`. Stepping a finished episode is an error.
@@ -332,7 +467,15 @@ impl Task {
     /// action size); the observation records the action that asks for it
     /// ([`ActionMapping::action`]). Stepping a finished episode is an error.
     pub fn step_command(&mut self, command: &Command) -> Result<Transition> {
-        let taken = self.config.actions().action(command, &self.env.episode().nominal);
+        let own = match &self.base {
+            Some((_, base)) => Command {
+                pump_current_ma: command.pump_current_ma - base.pump_current_ma,
+                valve_a: command.valve_a - base.valve_a,
+                valve_b: command.valve_b - base.valve_b,
+            },
+            None => *command,
+        };
+        let taken = self.config.actions().action(&own, &self.env.episode().nominal);
         self.advance(command, taken)
     }
 
@@ -347,6 +490,22 @@ impl Task {
         let energy_before = self.env.plant().energy().pump_delivered_j;
         let step = self.env.step(command)?;
         let w = self.config.reward;
+        let pump = self.env.episode().params.pump;
+        let i_max = pump.max_current_ma;
+        let sent = command.pump_current_ma.clamp(-i_max, i_max);
+        let chatter = match self.lagged_current_ma {
+            None => 0.0,
+            Some(lagged) => {
+                let alpha = 1.0 - (-self.env.period_s() / pump.time_constant_s).exp();
+                let previous = self.previous_current_ma.clamp(-i_max, i_max);
+                let next = lagged + alpha * (previous - lagged);
+                self.lagged_current_ma = Some(next);
+                ((sent - previous).abs() - (next - lagged).abs()) / i_max
+            }
+        };
+        if self.lagged_current_ma.is_none() {
+            self.lagged_current_ma = Some(sent);
+        }
         let o = &step.observation;
         let error = o.reference.position_m - step.state.position_m;
         let pump = taken[0];
@@ -359,7 +518,13 @@ impl Task {
             effort: w.effort * pump * pump,
             rate: w.rate * (command.pump_current_ma - self.previous_current_ma).abs()
                 / self.env.episode().nominal.pump.max_current_ma,
+            chatter: w.chatter * chatter,
             oscillation: w.oscillation * (peak_to_peak / 1e6).min(1.0),
+            oscillation_flag: if peak_to_peak > OSCILLATION_PEAK_TO_PEAK_PA {
+                w.oscillation_flag
+            } else {
+                0.0
+            },
             energy: w.energy * (power / w.power_scale_w).clamp(0.0, 1.0),
             safety: 0.0,
         };
@@ -368,14 +533,22 @@ impl Task {
             let remaining = self.env.periods().saturating_sub(o.period);
             terms.safety = w.safety_penalty_per_step * (remaining + 1) as f64;
         }
-        self.observer.acted(&taken);
+        let i_max_nominal = self.env.episode().nominal.pump.max_current_ma;
+        self.observer.acted(&taken, command.pump_current_ma / i_max_nominal);
         self.previous_current_ma = command.pump_current_ma;
-        self.observer.sense(&o.measurement, &o.reference);
+        self.sense();
         self.last_terms = terms;
         let truncated = step.finished && !terminated;
         self.done = terminated || truncated;
         Ok(Transition {
-            reward: -(terms.tracking + terms.effort + terms.rate + terms.oscillation + terms.energy + terms.safety),
+            reward: -(terms.tracking
+                + terms.effort
+                + terms.rate
+                + terms.chatter
+                + terms.oscillation
+                + terms.oscillation_flag
+                + terms.energy
+                + terms.safety),
             terminated,
             truncated,
         })

@@ -11,6 +11,7 @@
 //! quarter of the 2-thread speed-up at 64 environments); its share follows the workers' finish
 //! times (`CallerShare`). Each batch has its own workers, so it steps alike from any thread.
 
+use crate::base::{BaseFactory, no_base_controllers};
 use crate::error::{EnvError, Result};
 use crate::info::StepInfo;
 use crate::scenario::Scenario;
@@ -113,6 +114,19 @@ impl VecTask {
         autoreset: AutoReset,
         threads: usize,
     ) -> Result<Self> {
+        Self::with_bases(scenario, config, seeds, autoreset, threads, &no_base_controllers)
+    }
+
+    /// [`VecTask::new`], each task building the config's `base` controller with `bases`
+    /// ([`Task::with_bases`]).
+    pub fn with_bases(
+        scenario: &Scenario,
+        config: TaskConfig,
+        seeds: &[u64],
+        autoreset: AutoReset,
+        threads: usize,
+        bases: &BaseFactory,
+    ) -> Result<Self> {
         if seeds.is_empty() {
             return Err(EnvError::InvalidInput {
                 field: "num_envs",
@@ -122,7 +136,7 @@ impl VecTask {
         }
         let tasks = seeds
             .iter()
-            .map(|&seed| Task::new(scenario.clone(), config, seed))
+            .map(|&seed| Task::with_bases(scenario.clone(), config.clone(), seed, bases))
             .collect::<Result<Vec<_>>>()?;
         let threads = if threads == 0 {
             std::thread::available_parallelism().map_or(1, usize::from)

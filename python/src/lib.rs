@@ -63,6 +63,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("PARALLEL_MIN_BATCH", valveless_env::vector::PARALLEL_MIN_BATCH)?;
     m.add("MAX_PREVIEW_STEPS", valveless_env::task::MAX_PREVIEW_STEPS)?;
+    m.add("MAX_HISTORY", valveless_env::observation::MAX_HISTORY)?;
     m.add("MAX_CONTROL_RATE_HZ", valveless_env::scenario::MAX_CONTROL_RATE_HZ)?;
     m.add("MAX_EPISODE_PERIODS", valveless_env::scenario::MAX_EPISODE_PERIODS)?;
     m.add("MIN_CONTROL_RATE_HZ", valveless_env::scenario::MIN_CONTROL_RATE_HZ)?;

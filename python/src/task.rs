@@ -150,7 +150,7 @@ impl PyTask {
     ) -> PyResult<Self> {
         let scenario = inputs::scenario(py, scenario, suite, preset, control_rate_hz)?;
         let config = inputs::task_config(config)?;
-        let task = guard(|| Task::new(scenario, config, seed))?;
+        let task = guard(|| Task::with_bases(scenario, config, seed, &valveless_controllers::base_factory))?;
         Ok(Self {
             fields: task.observation_fields(),
             task,

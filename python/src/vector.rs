@@ -274,7 +274,12 @@ impl PyVecTask {
         check_sizes(&scenario, seeds.len(), num_threads)?;
         let config = inputs::task_config(config)?;
         let inner =
-            py.detach(|| std::panic::catch_unwind(|| VecTask::new(&scenario, config, &seeds, autoreset, num_threads)));
+            py.detach(|| {
+            std::panic::catch_unwind(|| {
+                let bases = &valveless_controllers::base_factory;
+                VecTask::with_bases(&scenario, config, &seeds, autoreset, num_threads, bases)
+            })
+        });
         let inner = guard(|| inner.unwrap_or_else(|payload| std::panic::resume_unwind(payload)))?;
         Ok(Self {
             fields: inner.tasks()[0].observation_fields(),

@@ -6,8 +6,10 @@ the same content; with ``suite`` (a built-in suite name or a suite file), the na
 suite's scenarios, exactly as ``valveless bench`` runs it. ``preset`` replaces the scenario's
 plant preset and ``control_rate_hz`` its rate; the scenario is then checked again. ``config`` is a JSON object of the task options
 (``TaskConfig`` of ``env/src/task.rs``: ``preview_steps``, ``preview_stride``, ``pump_action``
-``"current"``/``"displacement"``, ``valve_actions``, ``reward`` {weights},
-``terminate_on_safety_event``); unknown keys are a :class:`ConfigError`.
+``"current"``/``"displacement"``/``"correction"``, ``valve_actions``, ``command_history``,
+``position_history``, ``base`` (a classical controller spec run beside the agent),
+``correction_limit_ma``, ``reward`` {weights}, ``terminate_on_safety_event``); unknown keys are
+a :class:`ConfigError`.
 """
 
 import os
@@ -27,6 +29,7 @@ MAX_BATCH_PERIODS: Final[int]
 MAX_NUM_THREADS: Final[int]
 #: Most reference preview samples in an observation (``preview_steps``).
 MAX_PREVIEW_STEPS: Final[int]
+MAX_HISTORY: Final[int]
 #: The reward weights of ``TaskConfig`` and their defaults (``reward_weights`` keys).
 DEFAULT_REWARD_WEIGHTS: Final[dict[str, float]]
 #: Lowest control rate of a scenario [Hz].

@@ -38,9 +38,16 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "preview_stride": 5,
     "pump_action": "current",
     "valve_actions": False,
+    "command_history": 0,
+    "position_history": 0,
+    "base": None,
+    "correction_limit_ma": 400.0,
     "reward_weights": None,
     "terminate_on_safety_event": True,
 }
+
+#: Values of the ``pump_action`` option.
+PUMP_ACTIONS = ("current", "displacement", "correction")
 
 #: How many past states :meth:`SingleRodEnv.render` draws in the pressure plane (5 s at 50 Hz).
 RENDER_TRAIL_LENGTH = 250
@@ -129,10 +136,17 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
         rate = _as_float(rate)
         if not (math.isfinite(rate) and rate > 0):
             raise ConfigError(f"control_rate_hz must be finite and > 0, got {rate!r}")
-    if not isinstance(o["pump_action"], str) or o["pump_action"] not in ("current", "displacement"):
+    if not isinstance(o["pump_action"], str) or o["pump_action"] not in PUMP_ACTIONS:
         raise ConfigError(
-            f"pump_action must be 'current' or 'displacement', got {reprlib.repr(o['pump_action'])}"
+            f"pump_action must be one of {', '.join(map(repr, PUMP_ACTIONS))}, "
+            f"got {reprlib.repr(o['pump_action'])}"
         )
+    base = o["base"]
+    if base is not None and not isinstance(base, str):
+        raise TypeError(f"base must be a controller spec (e.g. 'vl', 'hybrid+vl') or None, not {type(base).__name__}")
+    limit = o["correction_limit_ma"]
+    if isinstance(limit, bool) or not isinstance(limit, numbers.Real):
+        raise ConfigError(f"correction_limit_ma must be a number, got {reprlib.repr(limit)}")
     weights = o["reward_weights"]
     if weights is None:
         weights = {}
@@ -158,6 +172,10 @@ def core_arguments(options: Mapping[str, Any]) -> dict[str, Any]:
         "preview_stride": check_int("preview_stride", o["preview_stride"], 1),
         "pump_action": o["pump_action"],
         "valve_actions": check_bool("valve_actions", o["valve_actions"]),
+        "command_history": check_int("command_history", o["command_history"], 0, _core.MAX_HISTORY),
+        "position_history": check_int("position_history", o["position_history"], 0, _core.MAX_HISTORY),
+        "base": base,
+        "correction_limit_ma": _as_float(limit),
         "reward": {str(k): float(v) for k, v in weights.items()},
         "terminate_on_safety_event": check_bool(
             "terminate_on_safety_event", o["terminate_on_safety_event"]
@@ -311,6 +329,14 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     | 8+P | previous_pump_action | 1 | pump action of the last step (clipped) | 0 | 1 | [−1, 1] |
     | 9+P | previous_valve_a_action | 1 | valve a action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] |
     | 10+P | previous_valve_b_action | 1 | valve b action of the last step (``valve_actions``) | 0 | 1 | [−1, 1] |
+    | … | sent_pump_command_{k} | 1 | pump current sent k periods ago, of i_max, k = 1…``command_history`` | 0 | 1 | [−1, 1] |
+    | … | position_change_{k} | m | measured x now − x k periods ago, k = 1…``position_history`` | 0 | 0.01 | [−1, 1] |
+    | … | base_pump_command | 1 | the base controller's pump current this period, of i_max (with ``base``) | 0 | 1 | [−10, 10] |
+
+    The last three groups follow in this order (their indices continue after the previous
+    action's). Under a transport delay of D periods the commands of the last D periods have not
+    reached the measurement yet: with ``command_history`` ≥ D the observation is a Markov state
+    again (the delay-augmented state), and the position changes show velocity and acceleration.
 
     Position, pressures and speed are what the sensors report (noise, low-pass, quantization and
     transport delay of the episode); the true state is in ``info``.
@@ -320,8 +346,9 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     Minus a cost per period, each term weighted (``reward_weights``, keys and defaults below;
     ``info["reward_terms"]`` reports the weighted terms of the last step):
 
-    ``r = −(tracking·ln(1 + |e|/error_scale_m) + effort·a² + rate·|Δi|/i_max
-    + oscillation·min(Δp_pp/1 MPa, 1) + energy·min(E_pump/(power_scale_w·dt), 1) + safety)``
+    ``r = −(tracking·ln(1 + |e|/error_scale_m) + effort·a² + rate·|Δi|/i_max + chatter·c_k
+    + oscillation·min(Δp_pp/1 MPa, 1) + oscillation_flag·[Δp_pp > 0.5 MPa]
+    + energy·min(E_pump/(power_scale_w·dt), 1) + safety)``
 
     with e = x_d − x (true position), a the pump action, Δi the change of the commanded pump
     current (the total variation that the benchmark's smoothness criterion charges; on the
@@ -337,7 +364,9 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     | error_scale_m | 0.01 | error scale [m] |
     | effort | 0.01 | weight of the squared pump action |
     | rate | 1.0 | weight of the pump current's change \|Δi\|/i_max |
+    | chatter | 0.0 | weight of c_k, the period's share of the benchmark's ``command_chatter_per_s`` (the current's travel the true pump's lag does not follow, in full scales) |
     | oscillation | 0.5 | weight of the in-period pressure oscillation |
+    | oscillation_flag | 0.0 | weight of a period above the oscillation criterion's 0.5 MPa peak to peak |
     | energy | 0.01 | weight of the pump energy |
     | power_scale_w | 1000.0 | power scale of the energy term [W] |
     | safety_penalty_per_step | 7.0 | on a safety event: penalty × (remaining periods + 1), more than the rest of the episode could cost |
@@ -381,6 +410,14 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
       periods.
     - ``pump_action="current"``: or ``"displacement"`` (see Action Space).
     - ``valve_actions=False``: also command the two flow-control valves.
+    - ``command_history=0``, ``position_history=0``: past pump commands sent and measured
+      position changes in the observation (each ≤ ``MAX_HISTORY`` periods).
+    - ``base=None``: a classical controller that runs beside the agent in the same loop
+      (``"vl"``: the valve loop of §4.4 while the agent drives the pump, as ``policy+vl`` runs
+      deployed; ``"hybrid+vl"`` with ``pump_action="correction"``: a residual agent whose action
+      ``a`` adds ``a·correction_limit_ma`` to the base's pump current). The commands add, as
+      composed controllers' do.
+    - ``correction_limit_ma=400``: the largest correction of ``pump_action="correction"``.
     - ``reward_weights=None``: a dict overriding some of the reward weights (keys above);
       unknown keys are an error.
     - ``terminate_on_safety_event=True``.
@@ -409,7 +446,10 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     - v0: observation layout version 2 (fixed physical scales, error integral), the reward
       above, ``reset(seed=s)`` = the benchmark's episode ``s``, and ``step`` accepting a
-      ``valveless.Command``.
+      ``valveless.Command``. Observation layout version 3 adds, off by default, the command
+      and position histories, the ``base`` controller and the ``correction`` pump action, and
+      the ``chatter`` and ``oscillation_flag`` reward weights (0 by default): with the
+      defaults every observation and reward is the version-2 one.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -426,6 +466,10 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         preview_stride: int = 5,
         pump_action: str = "current",
         valve_actions: bool = False,
+        command_history: int = 0,
+        position_history: int = 0,
+        base: str | None = None,
+        correction_limit_ma: float = 400.0,
         reward_weights: Mapping[str, float] | None = None,
         terminate_on_safety_event: bool = True,
         render_mode: str | None = None,
@@ -439,6 +483,10 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             "preview_stride": preview_stride,
             "pump_action": pump_action,
             "valve_actions": valve_actions,
+            "command_history": command_history,
+            "position_history": position_history,
+            "base": base,
+            "correction_limit_ma": correction_limit_ma,
             "reward_weights": reward_weights,
             "terminate_on_safety_event": terminate_on_safety_event,
             "render_mode": render_mode,

@@ -196,6 +196,7 @@ def export(
     training: Mapping[str, Any],
     golden_observations: Sequence[Sequence[float]] | np.ndarray,
     algorithm: str | None = None,
+    base: str | None = None,
 ) -> Path:
     """Writes the policy directory ``out`` for ``model`` (PPO, SAC or TD3 of stable-baselines3;
     PPO, SAC, TD3, TQC or CrossQ of SBX) and its observation normalization ``normalize`` (a
@@ -203,7 +204,10 @@ def export(
     class, e.g. ``"sac"``; DroQ is SBX's SAC with other settings).
 
     ``observation``: ``{"layout_version", "layout": {...}, "fields": [...]}``; ``action``:
-    ``{"pump_action", "valve_actions"}``; ``training``: free-form (config, seeds, versions).
+    ``{"pump_action", "valve_actions"}`` (and ``correction_limit_ma`` for a correction);
+    ``training``: free-form (config, seeds, versions); ``base``: the classical controller the
+    policy ran beside in training (``"vl"``, ``"hybrid+vl"``), which ``policy:<dir>`` then runs
+    too.
     Each file is replaced atomically; the weights are written before the manifest that
     describes them."""
     out = Path(out)
@@ -234,6 +238,7 @@ def export(
         "schema": MANIFEST_SCHEMA,
         "name": name,
         "algorithm": algorithm or type(model).__name__.lower(),
+        **({"base": base} if base is not None else {}),
         "observation": dict(observation),
         "normalization": norm,
         "network": {"activation": activation, "layers": sizes},

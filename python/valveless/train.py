@@ -50,6 +50,7 @@ TRAINING_SEED_BASE = 1_000_000
 #: Config sections and their keys (anything else is an error naming it).
 ENV_KEYS = {
     "scenario", "num_envs", "preview_steps", "preview_stride", "pump_action", "valve_actions",
+    "command_history", "position_history", "base", "correction_limit_ma",
     "reward_weights", "terminate_on_safety_event",
 }
 SECTIONS = {"name", "env", "normalize", "eval", *ALGORITHMS}
@@ -278,6 +279,9 @@ def train(
             "preview_steps": int(env_options.get("preview_steps", 5)),
             "preview_stride": int(env_options.get("preview_stride", 5)),
             "valve_actions": bool(env_options.get("valve_actions", False)),
+            "command_history": int(env_options.get("command_history", 0)),
+            "position_history": int(env_options.get("position_history", 0)),
+            "base_command": env_options.get("base") is not None,
         },
         "fields": list(venv.observation_names),
     }
@@ -285,6 +289,8 @@ def train(
         "pump_action": env_options.get("pump_action", "current"),
         "valve_actions": bool(env_options.get("valve_actions", False)),
     }
+    if action["pump_action"] == "correction":
+        action["correction_limit_ma"] = float(env_options.get("correction_limit_ma", 400.0))
     control_period_s = float(layout.control_period_s)
     norm = config["normalize"]
     gamma = float(config["hyperparameters"].get("gamma", 0.99))
@@ -327,7 +333,7 @@ def train(
             action=action, control_period_s=control_period_s, algorithm=algo,
             training={**record, "trained_timesteps": int(model.num_timesteps),
                       "wall_time_s": round(time.monotonic() - started, 1)},
-            golden_observations=golden,
+            golden_observations=golden, base=env_options.get("base"),
         )
 
     def golden() -> np.ndarray:

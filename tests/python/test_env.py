@@ -3,6 +3,7 @@ layout against the docs, pickling, bad input and rendering."""
 
 from __future__ import annotations
 
+import json
 import math
 import pickle
 import re
@@ -177,16 +178,16 @@ def _doc_table(section):
     return [[c.strip() for c in row.strip("|").split("|")] for row in rows[2:]]
 
 
-def _doc_layout(preview_steps, valve_actions):
+def _doc_layout(preview_steps, valve_actions, command_history=0, position_history=0, base=False):
     names, units, scales, bounds = [], [], [], []
+    counts = {"reference_preview_{k}": preview_steps, "sent_pump_command_{k}": command_history,
+              "position_change_{k}": position_history}
     for _, name, unit, _, offset, scale, limits in _doc_table("Observation Space"):
-        if "valve" in name and not valve_actions:
+        if ("valve" in name and not valve_actions) or (name == "base_pump_command" and not base):
             continue
         offset, scale = float(offset), float(scale)
         low, high = ((float(x) - offset) / scale for x in limits.strip("[]").replace("−", "-").split(","))
-        expanded = (
-            [name.format(k=k) for k in range(1, preview_steps + 1)] if "{k}" in name else [name]
-        )
+        expanded = [name.format(k=k) for k in range(1, counts[name] + 1)] if "{k}" in name else [name]
         names += expanded
         units += [unit] * len(expanded)
         scales += [(offset, scale)] * len(expanded)
@@ -194,20 +195,24 @@ def _doc_layout(preview_steps, valve_actions):
     return names, units, scales, bounds
 
 
-@pytest.mark.parametrize("preview_steps, valve_actions", [(5, False), (2, True), (0, False)])
-def test_observation_layout_matches_the_rust_layout_and_the_docstring(preview_steps, valve_actions):
-    env = SingleRodEnv(preview_steps=preview_steps, valve_actions=valve_actions)
-    core = Task(config=f'{{"preview_steps": {preview_steps}, "valve_actions": {str(valve_actions).lower()}}}')
+@pytest.mark.parametrize("preview_steps, valve_actions, history, base",
+                         [(5, False, 0, None), (2, True, 0, None), (0, False, 0, None), (5, False, 3, "vl")])
+def test_observation_layout_matches_the_rust_layout_and_the_docstring(preview_steps, valve_actions, history, base):
+    env = SingleRodEnv(preview_steps=preview_steps, valve_actions=valve_actions, command_history=history,
+                       position_history=history, base=base)
+    config = {"preview_steps": preview_steps, "valve_actions": valve_actions, "command_history": history,
+              "position_history": history, "base": base}
+    core = Task(config=json.dumps(config))
     assert env.observation_names == core.observation_names
     assert env.observation_units == core.observation_units
-    names, units, scales, bounds = _doc_layout(preview_steps, valve_actions)
+    names, units, scales, bounds = _doc_layout(preview_steps, valve_actions, history, history, base is not None)
     assert env.observation_names == names
     assert env.observation_units == units
     assert list(zip(env.observation_offsets, env.observation_scales)) == scales
     low, high = np.array(bounds, np.float32).T
     np.testing.assert_allclose(env.observation_space.low, low, rtol=1e-6)
     np.testing.assert_allclose(env.observation_space.high, high, rtol=1e-6)
-    assert env.observation_space.shape == (8 + preview_steps + env.action_space.shape[0],)
+    assert env.observation_space.shape == (8 + preview_steps + env.action_space.shape[0] + 2 * history + (base is not None),)
 
 
 def test_the_observation_scales_are_fixed_not_the_scenarios_nominal_values():

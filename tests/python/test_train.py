@@ -46,7 +46,7 @@ def test_a_short_training_run_exports_a_policy_that_rust_runs_like_sb3(tmp_path,
                        "--out", str(out), "--no-progress"]) == 0
     manifest = policy.read_manifest(out)
     assert manifest["algorithm"] == algo
-    assert manifest["observation"]["layout_version"] == 2
+    assert manifest["observation"]["layout_version"] == 3
     assert len(manifest["golden"]) == 4 + 1, "the batch's observations and the zero observation"
     curves = json.loads((out / "curves.json").read_text())
     assert curves["curves"] and curves["best"]["score"] >= 0

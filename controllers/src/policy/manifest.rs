@@ -7,9 +7,11 @@
 //!   "schema": "valveless.policy/1",
 //!   "name": "sac-randomized",
 //!   "algorithm": "sac",
+//!   "base": null,
 //!   "observation": {
-//!     "layout_version": 2,
-//!     "layout": {"preview_steps": 5, "preview_stride": 5, "valve_actions": false},
+//!     "layout_version": 3,
+//!     "layout": {"preview_steps": 5, "preview_stride": 5, "valve_actions": false,
+//!                "command_history": 10, "position_history": 4, "base_command": false},
 //!     "fields": ["position", "reference", "reference_preview_1", "…"]
 //!   },
 //!   "normalization": {"mean": [], "var": [], "epsilon": 1e-8, "clip": 10.0},
@@ -20,6 +22,11 @@
 //!   "golden": [{"observation": [], "action": []}]
 //! }
 //! ```
+//!
+//! `base` names the classical controller the policy runs beside (`"vl"`: the valve loop it
+//! trained with; `"hybrid+vl"` with `action.pump_action = "correction"`: a residual policy,
+//! whose action corrects the base's pump current by at most `action.correction_limit_ma`); absent
+//! or `null` for a policy alone.
 //!
 //! Unknown fields are errors everywhere except inside `training`, which is kept as written.
 //! `normalization` may be `null` (or absent): the network then reads the raw observation.
@@ -43,6 +50,9 @@ pub struct Manifest {
     pub name: String,
     /// Training algorithm, e.g. `"sac"`, `"ppo"`, `"td3"`.
     pub algorithm: String,
+    /// The classical controller the policy runs beside (module docs), if any.
+    #[serde(default)]
+    pub base: Option<String>,
     /// What the network observes.
     pub observation: ObservationSpec,
     /// Observation normalization (`None`: the raw observation is the network's input).
@@ -116,6 +126,9 @@ pub struct ActionSpec {
     pub pump_action: PumpAction,
     /// Whether the action also holds the two valve commands (3 entries instead of 1).
     pub valve_actions: bool,
+    /// Largest correction of `pump_action = "correction"` \[mA\] (only there).
+    #[serde(default)]
+    pub correction_limit_ma: Option<f64>,
     /// Squashing of the output into [−1, 1].
     pub squash: Squash,
 }

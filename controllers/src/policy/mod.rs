@@ -51,7 +51,10 @@ use manifest::{Manifest, SCHEMA};
 use mlp::Mlp;
 use std::path::{Path, PathBuf};
 use valveless_env::error::EnvError;
-use valveless_env::observation::{ActionMapping, LAYOUT_VERSION, ObservationLayout, Observer};
+use valveless_env::base::combine;
+use valveless_env::observation::{
+    ActionMapping, LAYOUT_VERSION, ObservationLayout, Observer, PumpAction, READABLE_LAYOUT_VERSIONS,
+};
 use valveless_env::task::TaskConfig;
 
 /// Largest max-abs difference allowed between a golden action and the loaded network's.
@@ -118,7 +121,13 @@ impl Policy {
         ActionMapping {
             pump_action: self.manifest.action.pump_action,
             valve_actions: self.manifest.action.valve_actions,
+            correction_limit_ma: self.manifest.action.correction_limit_ma.unwrap_or(0.0),
         }
+    }
+
+    /// The classical controller the policy runs beside (its manifest's `base`), if any.
+    pub fn base(&self) -> Option<&str> {
+        self.manifest.base.as_deref()
     }
 
     /// Number of observation entries.
@@ -163,6 +172,15 @@ impl Policy {
         }
         Ok(())
     }
+}
+
+/// The `base` named by the manifest in `dir`, read without validating the export (for labels:
+/// the leaderboard names a residual policy's base); `None` if there is none or the manifest
+/// cannot be read.
+pub fn declared_base(dir: impl AsRef<Path>) -> Option<String> {
+    let text = std::fs::read(dir.as_ref().join(MANIFEST_FILE)).ok()?;
+    let value: serde_json::Value = serde_json::from_slice(&text).ok()?;
+    value.get("base")?.as_str().map(String::from)
 }
 
 /// Reads and validates the manifest (everything but the tensors and the golden actions).
@@ -217,22 +235,67 @@ fn json_error(text: &[u8], e: &serde_json::Error) -> String {
 /// The checks of the module docs that need only the manifest.
 fn validate(m: &Manifest) -> Result<(), String> {
     let o = &m.observation;
-    if o.layout_version != LAYOUT_VERSION {
+    if !READABLE_LAYOUT_VERSIONS.contains(&o.layout_version) {
         return Err(format!(
-            "`observation.layout_version` = {}: this build reads layout version {LAYOUT_VERSION}",
+            "`observation.layout_version` = {}: this build reads layout versions {READABLE_LAYOUT_VERSIONS:?}",
             o.layout_version
         ));
     }
     let layout = o.layout;
-    // The task's own rule for a layout (preview bounds), so a policy accepts what a task does.
+    if o.layout_version < LAYOUT_VERSION && !layout.is_version_2() {
+        return Err(format!(
+            "`observation.layout_version` = {}: a layout with command or position history or a base \
+             command is of version {LAYOUT_VERSION}",
+            o.layout_version
+        ));
+    }
+    if layout.base_command != m.base.is_some() {
+        return Err(format!(
+            "`observation.layout.base_command` = {} but `base` = {:?}: a policy with a base observes its \
+             command, and only then",
+            layout.base_command, m.base
+        ));
+    }
+    let a = &m.action;
+    let correction = a.pump_action == PumpAction::Correction;
+    match (correction, a.correction_limit_ma, &m.base) {
+        (true, _, None) => {
+            return Err("`action.pump_action` = \"correction\" corrects a base controller: `base` is missing".into());
+        }
+        (true, None, _) => {
+            return Err("`action.pump_action` = \"correction\" needs `action.correction_limit_ma`".into());
+        }
+        (false, Some(limit), _) => {
+            return Err(format!(
+                "`action.correction_limit_ma` = {limit}: only a \"correction\" pump action has one"
+            ));
+        }
+        _ => {}
+    }
+    // The task's own rule for a layout (preview and history bounds, the base, the correction
+    // limit), so a policy accepts what a task does.
     TaskConfig {
         preview_steps: layout.preview_steps,
         preview_stride: layout.preview_stride,
         valve_actions: layout.valve_actions,
+        command_history: layout.command_history,
+        position_history: layout.position_history,
+        pump_action: a.pump_action,
+        base: m.base.clone(),
+        correction_limit_ma: a.correction_limit_ma.unwrap_or(valveless_env::task::DEFAULT_CORRECTION_LIMIT_MA),
         ..Default::default()
     }
     .validate()
     .map_err(|e| match e {
+        EnvError::InvalidValue {
+            field, value, reason, ..
+        } if field == "base" || field == "correction_limit_ma" || field == "pump_action" => {
+            let place = match field.as_str() {
+                "base" => "base".to_string(),
+                other => format!("action.{other}"),
+            };
+            format!("`{place}` = {value}: {reason}")
+        }
         EnvError::InvalidValue {
             field, value, reason, ..
         } => format!("`observation.layout.{field}` = {value}: {reason}"),
@@ -241,12 +304,17 @@ fn validate(m: &Manifest) -> Result<(), String> {
     let names: Vec<String> = layout.fields().into_iter().map(|f| f.name).collect();
     if o.fields.len() != names.len() {
         return Err(format!(
-            "`observation.fields` has {} names, layout version {LAYOUT_VERSION} with preview_steps = {}, \
-             preview_stride = {}, valve_actions = {} has {}: {}",
+            "`observation.fields` has {} names, layout version {} with preview_steps = {}, \
+             preview_stride = {}, valve_actions = {}, command_history = {}, position_history = {}, \
+             base_command = {} has {}: {}",
             o.fields.len(),
+            o.layout_version,
             layout.preview_steps,
             layout.preview_stride,
             layout.valve_actions,
+            layout.command_history,
+            layout.position_history,
+            layout.base_command,
             names.len(),
             names.join(", ")
         ));
@@ -256,7 +324,6 @@ fn validate(m: &Manifest) -> Result<(), String> {
             "`observation.fields[{k}]` = \"{got}\": the layout has \"{want}\" there"
         ));
     }
-    let a = &m.action;
     if a.valve_actions != layout.valve_actions {
         return Err(format!(
             "`action.valve_actions` = {} but `observation.layout.valve_actions` = {}: a policy that \
@@ -368,12 +435,13 @@ fn check_layers(layers: &[[usize; 2]], observation_size: usize, action_size: usi
 }
 
 /// A [`Policy`] behind the [`Controller`] trait; see the module docs for one period.
-#[derive(Clone, Debug)]
 pub struct PolicyController {
     spec: String,
     policy: Policy,
     prior: PlantParams,
     mapping: ActionMapping,
+    /// The classical controller of the manifest's `base`, run before the network each period.
+    base: Option<Box<dyn Controller>>,
     /// The observer and the period it was built for (`None` after a reset).
     observer: Option<(Observer, f64)>,
     observation: Vec<f32>,
@@ -384,20 +452,31 @@ impl PolicyController {
     /// The controller of the export in `dir` (its name is `policy:<dir>`, `dir` as given) for
     /// the nominal plant `prior`.
     pub fn load(dir: &str, prior: &PlantParams) -> Result<Self, ControllerError> {
-        Ok(Self::new(dir, Policy::load(dir)?, prior))
+        Self::new(dir, Policy::load(dir)?, prior)
     }
 
-    /// The controller of a loaded `policy`, named `policy:<dir>`.
-    pub fn new(dir: &str, policy: Policy, prior: &PlantParams) -> Self {
-        Self {
+    /// The controller of a loaded `policy`, named `policy:<dir>`, with its base controller
+    /// built for `prior`.
+    pub fn new(dir: &str, policy: Policy, prior: &PlantParams) -> Result<Self, ControllerError> {
+        let base = match policy.base() {
+            Some(spec) => Some(crate::registry::make(spec, prior, &serde_json::Value::Null).map_err(|e| {
+                ControllerError::InvalidPolicy {
+                    path: policy.dir.join(MANIFEST_FILE),
+                    message: format!("`base` = {spec:?}: {e}"),
+                }
+            })?),
+            None => None,
+        };
+        Ok(Self {
             spec: format!("policy:{dir}"),
             observation: vec![0.0; policy.observation_size()],
             mapping: policy.actions(),
             policy,
             prior: *prior,
+            base,
             observer: None,
             action: [0.0; 3],
-        }
+        })
     }
 
     /// The policy.
@@ -414,6 +493,9 @@ impl Controller for PolicyController {
     fn reset(&mut self) {
         self.observer = None;
         self.action = [0.0; 3];
+        if let Some(base) = &mut self.base {
+            base.reset();
+        }
     }
 
     fn update(&mut self, measurement: &Measurement, reference: &Reference, dt_s: f64) -> Command {
@@ -421,7 +503,8 @@ impl Controller for PolicyController {
     }
 
     fn preview_periods(&self) -> usize {
-        self.policy.layout().preview_periods()
+        let base = self.base.as_ref().map_or(0, |b| b.preview_periods());
+        self.policy.layout().preview_periods().max(base)
     }
 
     fn update_with_preview(
@@ -437,6 +520,14 @@ impl Controller for PolicyController {
             slot => &mut slot.insert((Observer::new(layout, dt_s), dt_s)).0,
         };
         observer.sense(measurement, reference);
+        let base = self.base.as_mut().map(|base| {
+            let own = base.preview_periods().min(preview.len());
+            base.update_with_preview(measurement, reference, &preview[..own], dt_s)
+        });
+        let i_max = self.prior.pump.max_current_ma;
+        if let Some(base) = &base {
+            observer.set_base_command(base.pump_current_ma / i_max);
+        }
         observer.write(measurement, reference, preview, &mut self.observation);
         let n = self.mapping.size();
         let action = self.policy.mlp.forward(&self.observation);
@@ -445,8 +536,13 @@ impl Controller for PolicyController {
         for (slot, &a) in taken.iter_mut().zip(&self.action[..n]) {
             *slot = f64::from(a).clamp(-1.0, 1.0);
         }
-        observer.acted(&taken[..n]);
-        self.mapping.command(&self.action[..n], &self.prior)
+        let own = self.mapping.command(&self.action[..n], &self.prior);
+        let command = match &base {
+            Some(base) => combine(base, &own),
+            None => own,
+        };
+        observer.acted(&taken[..n], command.pump_current_ma / i_max);
+        command
     }
 
     fn config(&self) -> serde_json::Value {
@@ -458,10 +554,14 @@ impl Controller for PolicyController {
             "schema": m.schema,
             "layout_version": m.observation.layout_version,
             "control_period_s": m.control_period_s,
+            "base": m.base,
         })
     }
 
     fn diagnostics(&self, out: &mut Vec<Diagnostic>) {
+        if let Some(base) = &self.base {
+            base.diagnostics(out);
+        }
         out.push(("pump_action", f64::from(self.action[0])));
         if self.mapping.valve_actions {
             out.push(("valve_a_action", f64::from(self.action[1])));

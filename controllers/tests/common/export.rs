@@ -78,6 +78,10 @@ pub struct Export {
     pub layers: Vec<Dense>,
     /// (mean, var), with epsilon 1e-8 and clip 10.
     pub normalization: Option<(Vec<f64>, Vec<f64>)>,
+    /// The manifest's `base` (the layout's `base_command` must agree).
+    pub base: Option<&'static str>,
+    /// `action.correction_limit_ma` (with `pump_action = "correction"`).
+    pub correction_limit_ma: Option<f64>,
 }
 
 pub const EPSILON: f64 = 1e-8;
@@ -115,6 +119,8 @@ impl Export {
             squash: "tanh",
             layers,
             normalization: Some((mean, var)),
+            base: None,
+            correction_limit_ma: None,
         }
     }
 
@@ -184,9 +190,11 @@ impl Export {
                 "mean": mean, "var": var, "epsilon": EPSILON, "clip": CLIP,
             })),
             "network": {"activation": self.activation, "layers": layers},
+            "base": self.base,
             "action": {
                 "pump_action": self.pump_action,
                 "valve_actions": self.layout.valve_actions,
+                "correction_limit_ma": self.correction_limit_ma,
                 "squash": self.squash,
             },
             "control_period_s": 0.02,
