@@ -673,7 +673,7 @@ pub fn rank_with(runs: &[RunResult], scenario_order: &[String]) -> Vec<Leaderboa
 }
 
 /// A controller spec as the leaderboard shows it: in backticks, each policy part followed by the
-/// base controller its manifest declares (`policy:policies/residual-sac` (on `hybrid+vl`)), so
+/// base controller its manifest declares (`policy:policies/residual-ppo` (on `hybrid+vl`)), so
 /// that no residual policy passes for a pure one.
 pub fn controller_label(spec: &str) -> String {
     let bases: Vec<String> = spec

@@ -71,7 +71,7 @@ fn update(c: &mut Criterion) {
         ("policy-2x64-relu", ObservationLayout::default(), "relu", None),
         ("policy-2x64-tanh", ObservationLayout::default(), "tanh", None),
         ("policy-2x64-history", history, "tanh", None),
-        ("policy-2x64-history-residual-on-hybrid+vl", based, "relu", Some("hybrid+vl")),
+        ("policy-2x64-residual", based, "relu", Some("hybrid+vl")),
     ] {
         let dir = export::TempDir::new("bench");
         let mut export = export::Export::random(layout, &[64, 64], activation, 1);

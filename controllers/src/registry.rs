@@ -53,7 +53,10 @@ pub fn make(
         };
         let policy = make_policy(name, dir, prior, part_config)?;
         // A policy runs its base itself: composing the base's parts again would act twice.
-        let base_parts: Vec<&str> = policy.policy().base().map_or(Vec::new(), |b| b.split('+').map(str::trim).collect());
+        let base_parts: Vec<&str> = policy
+            .policy()
+            .base()
+            .map_or(Vec::new(), |b| b.split('+').map(str::trim).collect());
         if let Some(twice) = names.iter().find(|n| base_parts.contains(n)) {
             return Err(ControllerError::InvalidConfig {
                 controller: spec.into(),

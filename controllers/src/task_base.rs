@@ -16,13 +16,17 @@ struct TaskBase {
 
 impl std::fmt::Debug for TaskBase {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TaskBase").field("spec", &self.spec).finish_non_exhaustive()
+        f.debug_struct("TaskBase")
+            .field("spec", &self.spec)
+            .finish_non_exhaustive()
     }
 }
 
 impl TaskBase {
     fn controller(&mut self) -> &mut Box<dyn Controller> {
-        self.controller.get_mut().unwrap_or_else(std::sync::PoisonError::into_inner)
+        self.controller
+            .get_mut()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 }
 
@@ -35,8 +39,15 @@ impl BaseController for TaskBase {
         self.preview_periods
     }
 
-    fn command(&mut self, measurement: &Measurement, reference: &Reference, preview: &[Reference], dt_s: f64) -> Command {
-        self.controller().update_with_preview(measurement, reference, preview, dt_s)
+    fn command(
+        &mut self,
+        measurement: &Measurement,
+        reference: &Reference,
+        preview: &[Reference],
+        dt_s: f64,
+    ) -> Command {
+        self.controller()
+            .update_with_preview(measurement, reference, preview, dt_s)
     }
 }
 

@@ -444,8 +444,7 @@ fn unreadable_files_and_bad_json_are_refused_naming_the_file() {
 /// commands the task applied.
 fn task_commands(dir: &TempDir, config: TaskConfig, seed: u64) -> Vec<Command> {
     let mut policy = Policy::load(dir.path()).unwrap();
-    let mut task =
-        Task::with_bases(Scenario::builtin("randomized").unwrap(), config, seed, &base_factory).unwrap();
+    let mut task = Task::with_bases(Scenario::builtin("randomized").unwrap(), config, seed, &base_factory).unwrap();
     let mut observation = vec![0.0f32; task.observation_size()];
     let mut commands = Vec::new();
     while !task.is_done() {
@@ -574,7 +573,10 @@ fn a_residual_policy_corrects_its_base_by_at_most_its_limit() {
     // The runs part ways (another command, another plant state), so compare one period where
     // both saw the same measurement: the first.
     assert!((ours[0].pump_current_ma - theirs[0].pump_current_ma).abs() <= 250.0);
-    assert_eq!((ours[0].valve_a, ours[0].valve_b), (theirs[0].valve_a, theirs[0].valve_b));
+    assert_eq!(
+        (ours[0].valve_a, ours[0].valve_b),
+        (theirs[0].valve_a, theirs[0].valve_b)
+    );
     assert!(largest > 0.0, "the correction acts");
     let e = make(&format!("policy:{}+vl", dir.str()), &nominal, &Value::Null)
         .err()
@@ -583,7 +585,10 @@ fn a_residual_policy_corrects_its_base_by_at_most_its_limit() {
     assert!(e.contains("runs `vl` already"), "{e}");
     for (edit, expected) in [
         (json!({"base": null}), "a policy with a base observes its command"),
-        (json!({"action": {"correction_limit_ma": null}}), "needs `action.correction_limit_ma`"),
+        (
+            json!({"action": {"correction_limit_ma": null}}),
+            "needs `action.correction_limit_ma`",
+        ),
         (json!({"base": "policy:x"}), "not a policy"),
         (json!({"base": "pid"}), "unknown controller `pid`"),
     ] {

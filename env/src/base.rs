@@ -21,7 +21,13 @@ pub trait BaseController: Send + Sync + std::fmt::Debug {
     /// Future reference samples it reads.
     fn preview_periods(&self) -> usize;
     /// Its command for one period.
-    fn command(&mut self, measurement: &Measurement, reference: &Reference, preview: &[Reference], dt_s: f64) -> Command;
+    fn command(
+        &mut self,
+        measurement: &Measurement,
+        reference: &Reference,
+        preview: &[Reference],
+        dt_s: f64,
+    ) -> Command;
 }
 
 /// Builds the base controller named by a spec for a nominal plant, or says why it cannot.

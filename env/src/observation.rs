@@ -549,11 +549,19 @@ mod tests {
         observer.set_base_command(-1.5);
         observer.write(&at(0.16), &r, &[], &mut out);
         assert_eq!(value(&out, "sent_pump_command_1"), 0.25);
-        assert_eq!(value(&out, "sent_pump_command_2"), -1.0, "clamped: the driver saturates");
+        assert_eq!(
+            value(&out, "sent_pump_command_2"),
+            -1.0,
+            "clamped: the driver saturates"
+        );
         assert_eq!(value(&out, "sent_pump_command_3"), 0.5);
         assert!((value(&out, "position_change_1") - 0.03).abs() < 1e-8);
         assert!((value(&out, "position_change_2") - 0.05).abs() < 1e-8);
-        assert_eq!(value(&out, "base_pump_command"), -1.5, "not clamped: what the base asked");
+        assert_eq!(
+            value(&out, "base_pump_command"),
+            -1.5,
+            "not clamped: what the base asked"
+        );
         observer.reset();
         observer.sense(&at(0.2), &r);
         observer.write(&at(0.2), &r, &[], &mut out);

@@ -273,8 +273,7 @@ impl PyVecTask {
         let scenario = inputs::scenario(py, scenario, suite, preset, control_rate_hz)?;
         check_sizes(&scenario, seeds.len(), num_threads)?;
         let config = inputs::task_config(config)?;
-        let inner =
-            py.detach(|| {
+        let inner = py.detach(|| {
             std::panic::catch_unwind(|| {
                 let bases = &valveless_controllers::base_factory;
                 VecTask::with_bases(&scenario, config, &seeds, autoreset, num_threads, bases)

@@ -32,7 +32,7 @@ def smoke_config(tmp_path, name, algo):
     return path
 
 
-@pytest.mark.parametrize("name,algo,base", [("ppo-vl", "ppo", "vl"), ("residual-sac", "sac", "hybrid+vl")])
+@pytest.mark.parametrize("name,algo,base", [("ppo-vl", "ppo", "vl"), ("residual-ppo", "ppo", "hybrid+vl")])
 def test_a_policy_trained_in_the_loop_runs_with_its_base_everywhere(tmp_path, name, algo, base):
     config = smoke_config(tmp_path, name, algo)
     out = tmp_path / "policy"
@@ -111,9 +111,9 @@ scenario = "step-143kg"
 
 
 def test_the_leaderboard_names_a_residual_policys_base(tmp_path):
-    config = smoke_config(tmp_path, "residual-sac", "sac")
+    config = smoke_config(tmp_path, "residual-ppo", "ppo")
     out = tmp_path / "residual"
-    assert train.main(["--algo", "sac", "--config", str(config), "--timesteps", "200", "--seed", "0",
+    assert train.main(["--algo", "ppo", "--config", str(config), "--timesteps", "200", "--seed", "0",
                        "--out", str(out), "--no-progress"]) == 0
     suite = tmp_path / "one.toml"
     suite.write_text(ONE_SCENARIO_SUITE)

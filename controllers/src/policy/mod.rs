@@ -50,8 +50,8 @@ use crate::{Command, Controller, ControllerError, Diagnostic, Measurement, Plant
 use manifest::{Manifest, SCHEMA};
 use mlp::Mlp;
 use std::path::{Path, PathBuf};
-use valveless_env::error::EnvError;
 use valveless_env::base::combine;
+use valveless_env::error::EnvError;
 use valveless_env::observation::{
     ActionMapping, LAYOUT_VERSION, ObservationLayout, Observer, PumpAction, READABLE_LAYOUT_VERSIONS,
 };
@@ -282,7 +282,9 @@ fn validate(m: &Manifest) -> Result<(), String> {
         position_history: layout.position_history,
         pump_action: a.pump_action,
         base: m.base.clone(),
-        correction_limit_ma: a.correction_limit_ma.unwrap_or(valveless_env::task::DEFAULT_CORRECTION_LIMIT_MA),
+        correction_limit_ma: a
+            .correction_limit_ma
+            .unwrap_or(valveless_env::task::DEFAULT_CORRECTION_LIMIT_MA),
         ..Default::default()
     }
     .validate()
@@ -459,12 +461,14 @@ impl PolicyController {
     /// built for `prior`.
     pub fn new(dir: &str, policy: Policy, prior: &PlantParams) -> Result<Self, ControllerError> {
         let base = match policy.base() {
-            Some(spec) => Some(crate::registry::make(spec, prior, &serde_json::Value::Null).map_err(|e| {
-                ControllerError::InvalidPolicy {
-                    path: policy.dir.join(MANIFEST_FILE),
-                    message: format!("`base` = {spec:?}: {e}"),
-                }
-            })?),
+            Some(spec) => Some(
+                crate::registry::make(spec, prior, &serde_json::Value::Null).map_err(|e| {
+                    ControllerError::InvalidPolicy {
+                        path: policy.dir.join(MANIFEST_FILE),
+                        message: format!("`base` = {spec:?}: {e}"),
+                    }
+                })?,
+            ),
             None => None,
         };
         Ok(Self {
