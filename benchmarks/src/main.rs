@@ -445,8 +445,8 @@ fn show_episode(
     let mut c = valveless_controllers::make(controller, &episode.nominal, &serde_json::Value::Null)?;
     let run = valveless_bench::runner::run_episode(episode, c.as_mut());
     if let Some(dir) = dir {
-        // A file name of the spec: `adaptive+vl` → `adaptive_vl`, `policy:policies/sac` →
-        // `policy_policies_sac`.
+        // A file name of the spec: `adaptive+vl` → `adaptive_vl`, `policy:policies/ppo-vl` →
+        // `policy_policies_ppo-vl`.
         let stem = valveless_bench::report::html::slug(stem);
         write_episode_svgs(
             &run.trace,

@@ -791,7 +791,7 @@ fn names_the_controller(message: &str) -> Result<(), TestCaseError> {
 
 #[test]
 fn controller_specs_and_configs_never_panic_and_every_error_names_the_controller() {
-    let policy = Path::new(REPO).join("policies/sac").display().to_string();
+    let policy = Path::new(REPO).join("policies/ppo-vl").display().to_string();
     let prior = config::preset("testbed").unwrap();
     // The configuration the registry gives `pd`, written as a user would pass it.
     let pd_config = valveless_controllers::make("pd", &prior, &serde_json::Value::Null)
@@ -839,7 +839,7 @@ fn controller_specs_and_configs_never_panic_and_every_error_names_the_controller
 
 #[test]
 fn policy_exports_never_panic_and_every_error_names_the_export_file() {
-    let source = Path::new(REPO).join("policies/sac");
+    let source = Path::new(REPO).join("policies/ppo-vl");
     let manifest = std::fs::read(source.join("manifest.json")).unwrap();
     let weights = std::fs::read(source.join("policy.safetensors")).unwrap();
     let dir = scratch("policy");

@@ -44,7 +44,7 @@ impl PyController {
 
 #[pymethods]
 impl PyController {
-    /// The controller `spec` (e.g. `"adaptive+vl"`, `"policy:policies/sac"`) for `task`'s
+    /// The controller `spec` (e.g. `"adaptive+vl"`, `"policy:policies/ppo-vl"`) for `task`'s
     /// nominal plant; `config` is its configuration as a JSON object string. Every error is a
     /// `ControllerError` naming the controller (and the field and value).
     #[new]

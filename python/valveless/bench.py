@@ -2,7 +2,7 @@
 
 Run as::
 
-    python -m valveless.bench --suite thesis-v1 --controllers hybrid+vl,policy:policies/ppo \\
+    python -m valveless.bench --suite thesis-v1 --controllers hybrid+vl,policy:policies/ppo-vl \\
         --seeds 5 [--ray auto|HOST:PORT|local] --json results.json
 
 Without ``--ray`` the suite runs on this machine's threads through the benchmark's own

@@ -123,7 +123,7 @@ def _check_finite(spec: str, config: Any, path: str) -> None:
 
 
 def make(spec: str, env: gymnasium.Env | None = None, **config: Any) -> Controller:
-    """A controller ``spec`` (e.g. ``"adaptive+vl"``, ``"policy:policies/sac"``) for ``env``
+    """A controller ``spec`` (e.g. ``"adaptive+vl"``, ``"policy:policies/ppo-vl"``) for ``env``
     (default: a fresh default ``valveless/SingleRod-v0``), configured by ``config``. An unknown
     name, a part named twice, an unknown option or a value out of range raises
     :class:`valveless.ControllerError` (a ``ValueError``) naming the controller, the field and

@@ -4,7 +4,7 @@ vector environment (DESIGN §5).
 Run as::
 
     python -m valveless.train --algo sac --config policies/configs/sac.toml \\
-        --timesteps 300000 --seed 0 --out policies/sac [--backend sb3|sbx]
+        --timesteps 300000 --seed 0 --out runs/sac [--backend sb3|sbx]
 
 It trains on ``valveless.sb3.VecEnv`` (all environments in one Rust batch) with the domain
 randomization of the config's training scenario, normalizes observations (and optionally

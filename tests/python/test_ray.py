@@ -161,7 +161,7 @@ def test_python_bench_without_ray_writes_what_valveless_bench_writes(tmp_path, t
                    timeout=1800)
     cli = tmp_path / "cli.json"
     py = tmp_path / "py.json"
-    args = ["--suite", str(tiny_suite), "--controllers", "p+vl,policy:policies/ppo", "--seeds", "2"]
+    args = ["--suite", str(tiny_suite), "--controllers", "p+vl,policy:policies/ppo-vl", "--seeds", "2"]
     subprocess.run([ROOT / "target/release/valveless", "bench", *args, "--json", cli, "--quiet"], cwd=ROOT,
                    check=True, capture_output=True, timeout=300)
     subprocess.run([PYTHON, "-m", "valveless.bench", *args, "--json", py, "--quiet"], cwd=ROOT, check=True,
@@ -176,7 +176,7 @@ def test_python_bench_without_ray_writes_what_valveless_bench_writes(tmp_path, t
 def test_sweep_runs_on_both_nodes_with_the_local_results_and_ships_the_policy(cluster, tmp_path, tiny_suite):
     # A policy in a folder that is gone before any task runs: its files travel with the tasks.
     policy = tmp_path / "ppo-copy"
-    shutil.copytree(ROOT / "policies/ppo", policy, ignore=shutil.ignore_patterns("checkpoints"))
+    shutil.copytree(ROOT / "policies/ppo-vl", policy, ignore=shutil.ignore_patterns("checkpoints"))
     controllers = ["p+vl", f"policy:{policy}"]
     local = _core.bench_suite(str(tiny_suite), controllers, [1, 2], suite_text=tiny_suite.read_text())
     out = cluster.python(f"""
@@ -198,10 +198,10 @@ def test_sweep_runs_on_both_nodes_with_the_local_results_and_ships_the_policy(cl
 
 @needs_ray
 def test_cli_sweep_writes_a_file_the_leaderboard_reads(cluster, tmp_path, tiny_suite):
-    args = ["--suite", str(tiny_suite), "--controllers", "p+vl,policy:policies/ppo", "--seeds", "1..2"]
+    args = ["--suite", str(tiny_suite), "--controllers", "p+vl,policy:policies/ppo-vl", "--seeds", "1..2"]
     cluster.run([PYTHON, "-m", "valveless.bench", *args, "--ray", "auto", "--json", str(tmp_path / "ray.json"),
                  "--quiet"], cwd=ROOT)
-    local = _core.bench_suite(str(tiny_suite), ["p+vl", "policy:policies/ppo"], [1, 2],
+    local = _core.bench_suite(str(tiny_suite), ["p+vl", "policy:policies/ppo-vl"], [1, 2],
                               suite_text=tiny_suite.read_text())
     text = (tmp_path / "ray.json").read_text()
     assert timing_free(text) == timing_free(local)
@@ -209,12 +209,12 @@ def test_cli_sweep_writes_a_file_the_leaderboard_reads(cluster, tmp_path, tiny_s
                    timeout=1800)
     board = subprocess.run([ROOT / "target/release/valveless", "leaderboard", tmp_path / "ray.json"],
                            capture_output=True, text=True, check=True, timeout=60).stdout
-    assert "`policy:policies/ppo`" in board and "`p+vl`" in board
+    assert "`policy:policies/ppo-vl`" in board and "`p+vl`" in board
 
 
 @needs_ray
 def test_a_worker_killed_mid_sweep_is_retried_and_nothing_is_lost_or_counted_twice(cluster, tmp_path, tiny_suite):
-    controllers = ["p+vl", "policy:policies/ppo"]
+    controllers = ["p+vl", "policy:policies/ppo-vl"]
     seeds = list(range(1, 7))
     local = _core.bench_suite(str(tiny_suite), controllers, seeds, suite_text=tiny_suite.read_text())
     out = cluster.python(f"""

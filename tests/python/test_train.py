@@ -218,7 +218,7 @@ def test_the_version_check_names_each_library_that_differs_from_the_training(tmp
     for name, versions in (("same", training.versions("sb3")),
                            ("older", {**training.versions("sb3"), "torch": "2.0.0", "numpy": "1.0"})):
         (tmp_path / name).mkdir()
-        manifest = json.loads((ROOT / "policies/ppo/manifest.json").read_text())
+        manifest = json.loads((ROOT / "policies/ppo-vl/manifest.json").read_text())
         manifest["training"]["versions"] = versions
         (tmp_path / name / "manifest.json").write_text(json.dumps(manifest))
     assert check.main([str(tmp_path / "same"), str(tmp_path / "older")]) == 0

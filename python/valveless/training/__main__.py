@@ -1,6 +1,6 @@
 """Compares the installed library versions with those a policy was trained with::
 
-    python -m valveless.training policies/ppo policies/sac [--strict]
+    python -m valveless.training policies/ppo-vl policies/residual-ppo [--strict]
 
 For each policy directory, prints the libraries whose installed version differs from its
 manifest's ``training.versions`` (a retrain then need not reproduce it bitwise), or that they
