@@ -239,7 +239,7 @@ def site(tmp_path_factory) -> dict:
     files = []
     for name, suite, controllers, seeds in [
         ("short-a.json", short_suite(tmp), "p,pd+vl", "1..2"),
-        ("short-b.json", short_suite(tmp), "policy:policies/ppo", "1..2"),
+        ("short-b.json", short_suite(tmp), "policy:policies/ppo-vl", "1..2"),
         ("other.json", other_suite(tmp), "p,hybrid", "3"),  # seeds 1…3
     ]:
         out = tmp / name
@@ -346,7 +346,7 @@ def test_the_leaderboard_lists_every_controller_with_the_json_scores_and_sorts_a
     assert [r["controller"] for r in leaderboard_rows(page, "short")] == ascending[::-1]
 
     page.locator('#short select[data-filter="lb-short"]').select_option("learned")
-    assert [r["controller"] for r in leaderboard_rows(page, "short") if r["shown"]] == ["policy:policies/ppo"]
+    assert [r["controller"] for r in leaderboard_rows(page, "short") if r["shown"]] == ["policy:policies/ppo-vl"]
     page.locator('#short select[data-filter="lb-short"]').select_option("")
     page.locator('#short input[data-filter="lb-short"]').fill("pd")
     assert [r["controller"] for r in leaderboard_rows(page, "short") if r["shown"]] == ["pd+vl"]
@@ -361,8 +361,8 @@ def test_the_leaderboard_lists_every_controller_with_the_json_scores_and_sorts_a
 
 def test_pages_hold_the_policy_manifest_the_scenario_overlay_and_the_trace_of_show(site, browser):
     board = site["dir"] / "short"
-    manifest = json.loads((ROOT / "policies/ppo/manifest.json").read_text(encoding="utf-8"))
-    page, _ = open_page(browser, (board / "controllers/policy_policies_ppo.html").resolve().as_uri())
+    manifest = json.loads((ROOT / "policies/ppo-vl/manifest.json").read_text(encoding="utf-8"))
+    page, _ = open_page(browser, (board / "controllers/policy_policies_ppo-vl.html").resolve().as_uri())
     text = page.inner_text("main")
     assert manifest["algorithm"] in text and str(manifest["training"]["timesteps"]) in text
     assert str(manifest["training"]["seed"]) in text and "composed with" not in text
