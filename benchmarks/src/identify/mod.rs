@@ -556,17 +556,7 @@ pub fn run(request: &Request) -> Result<String> {
     }
     let plotted = match &request.plot {
         Some(dir) => {
-            let stem: String = id
-                .origin
-                .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                        c
-                    } else {
-                        '_'
-                    }
-                })
-                .collect();
+            let stem = crate::report::html::slug(&id.origin);
             let path = fit_plot::write_fit_svg(&id, dir, &stem).map_err(|e| BenchError::io(dir, "write plots", e))?;
             Some(path)
         }
