@@ -465,8 +465,15 @@ impl Task {
 
     /// Runs one control period with `command` applied as is (valves included, whatever the
     /// action size); the observation records the action that asks for it
-    /// ([`ActionMapping::action`]). Stepping a finished episode is an error.
+    /// ([`Task::action_of`]). Stepping a finished episode is an error.
     pub fn step_command(&mut self, command: &Command) -> Result<Transition> {
+        let taken = self.action_of(command);
+        self.advance(command, taken)
+    }
+
+    /// The action (clamped to [−1, 1]) that asks for `command` this period: with a base, for
+    /// what `command` adds to the base's command ([`ActionMapping::action`] of the difference).
+    pub fn action_of(&self, command: &Command) -> [f64; 3] {
         let own = match &self.base {
             Some((_, base)) => Command {
                 pump_current_ma: command.pump_current_ma - base.pump_current_ma,
@@ -475,8 +482,7 @@ impl Task {
             },
             None => *command,
         };
-        let taken = self.config.actions().action(&own, &self.env.episode().nominal);
-        self.advance(command, taken)
+        self.config.actions().action(&own, &self.env.episode().nominal)
     }
 
     fn advance(&mut self, command: &Command, taken: [f64; 3]) -> Result<Transition> {

@@ -208,11 +208,12 @@ impl PyTask {
     }
 
     /// The action (float32, clamped) that asks for `command` under this task's action mapping
-    /// (valve openings dropped without valve actions).
+    /// (valve openings dropped without valve actions; with a base, for what `command` adds to
+    /// the base's command of this period).
     fn action_of<'py>(&self, py: Python<'py>, command: PyCommand) -> Bound<'py, PyArray1<f32>> {
-        let mapping = self.task.config().actions();
-        let action = mapping.action(&command.0, &self.task.env().episode().nominal);
-        PyArray1::from_iter(py, action[..mapping.size()].iter().map(|&a| a as f32))
+        let action = self.task.action_of(&command.0);
+        let size = self.task.config().action_size();
+        PyArray1::from_iter(py, action[..size].iter().map(|&a| a as f32))
     }
 
     /// True state, energy account, reward terms and safety events of the last step.

@@ -594,7 +594,8 @@ class SingleRodEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     def action_of(self, command: _core.Command) -> np.ndarray:
         """The action (float32, clipped) that asks for ``command`` under this env's action
-        mapping; valve openings are dropped without ``valve_actions``."""
+        mapping; valve openings are dropped without ``valve_actions``; with a ``base``, the action
+        for what ``command`` adds to the base's command of this period."""
         return self._core.action_of(command)
 
     @property

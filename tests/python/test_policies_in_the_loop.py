@@ -88,6 +88,8 @@ def test_the_training_env_runs_the_base_and_observes_its_command_and_history():
     # its command before the agent acts and the command sent after.
     for k in range(50):
         assert obs[-1] == np.float32(alone[k] / i_max)
+        # The base's own command asks for no correction.
+        assert residual.unwrapped.action_of(valveless.Command(alone[k])) == np.zeros(1, np.float32)
         obs, *_ = residual.step(np.zeros(1, np.float32))
         assert obs[names.index("sent_pump_command_1")] == np.float32(max(-1.0, min(1.0, alone[k] / i_max)))
     with pytest.raises(valveless.ConfigError, match="correction.*base"):
