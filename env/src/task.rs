@@ -499,8 +499,12 @@ impl Task {
         let pump = self.env.episode().params.pump;
         let i_max = pump.max_current_ma;
         let sent = command.pump_current_ma.clamp(-i_max, i_max);
+        // The metric's lag starts on the first command: that period travels nothing.
         let chatter = match self.lagged_current_ma {
-            None => 0.0,
+            None => {
+                self.lagged_current_ma = Some(sent);
+                0.0
+            }
             Some(lagged) => {
                 let alpha = 1.0 - (-self.env.period_s() / pump.time_constant_s).exp();
                 let previous = self.previous_current_ma.clamp(-i_max, i_max);
@@ -509,9 +513,6 @@ impl Task {
                 ((sent - previous).abs() - (next - lagged).abs()) / i_max
             }
         };
-        if self.lagged_current_ma.is_none() {
-            self.lagged_current_ma = Some(sent);
-        }
         let o = &step.observation;
         let error = o.reference.position_m - step.state.position_m;
         let pump = taken[0];
@@ -656,6 +657,44 @@ mod tests {
         by_action.observe(&mut obs[0]);
         by_command.observe(&mut obs[1]);
         assert_eq!(obs[0], obs[1]);
+    }
+
+    #[test]
+    fn the_chatter_term_charges_reversals_the_pump_lag_does_not_follow_and_not_a_held_command() {
+        let config = TaskConfig {
+            reward: RewardWeights {
+                chatter: 1.0,
+                ..Default::default()
+            },
+            terminate_on_safety_event: false,
+            ..Default::default()
+        };
+        let chatter_of = |currents: &dyn Fn(usize) -> f64| {
+            let mut t = task(config.clone());
+            (0..100)
+                .map(|k| {
+                    t.step_command(&Command {
+                        pump_current_ma: currents(k),
+                        ..Default::default()
+                    })
+                    .unwrap();
+                    t.reward_terms().chatter
+                })
+                .sum::<f64>()
+        };
+        let held = chatter_of(&|_| 900.0);
+        assert_eq!(held, 0.0, "a held command travels nothing above the pump's bandwidth");
+        let dither = chatter_of(&|k| if k % 2 == 0 { 900.0 } else { 700.0 });
+        // 99 reversals of 200 mA, of which the 0.25 s lag follows a few percent: most of
+        // 99·200/i_max in full scales.
+        let i_max = Scenario::builtin("randomized")
+            .unwrap()
+            .sample(3)
+            .unwrap()
+            .params
+            .pump
+            .max_current_ma;
+        assert!(dither > 0.8 * 99.0 * 200.0 / i_max, "{dither}");
     }
 
     #[test]
